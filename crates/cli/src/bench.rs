@@ -1,0 +1,111 @@
+//! `canetwin bench`: throughput of the DEM on the standard cases of spec/performance.md.
+
+use anyhow::{Result, bail};
+use canetwin_dem::bench::BenchCase;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::time::Instant;
+
+/// Arguments of `canetwin bench`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Case: box600, clump200 or box20k; repeat for several. Default: all.
+    #[arg(long = "case")]
+    cases: Vec<String>,
+    /// Worker threads (rayon); default: all cores.
+    #[arg(long)]
+    threads: Option<usize>,
+    /// One JSON line per case (case, threads, spheres, steps, sphere_steps_per_s, contacts_per_sphere,
+    /// wall_s, real_time_factor, peak_rss_bytes) instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// Timed steps (default: 50,000; box20k 5,000).
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Settling steps before timing (default: 25,000; box20k 10,000).
+    #[arg(long)]
+    settle: Option<u64>,
+    /// Seed of the lattice jitter and the diameters.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+/// Peak resident set size of this process (bytes), from /proc/self/status (VmHWM).
+pub fn peak_rss_bytes() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// Runs the verb.
+pub fn run(a: Args) -> Result<()> {
+    let cases: Vec<BenchCase> = if a.cases.is_empty() {
+        BenchCase::ALL.to_vec()
+    } else {
+        a.cases
+            .iter()
+            .map(|n| {
+                BenchCase::from_name(n)
+                    .ok_or_else(|| anyhow::anyhow!("unknown case `{n}` (known: box600, clump200, box20k)"))
+            })
+            .collect::<Result<_>>()?
+    };
+    let threads = a.threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+    if threads == 0 {
+        bail!("--threads must be at least 1");
+    }
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
+    if !a.json {
+        println!("{:<9} {:>7} {:>7} {:>8} {:>14} {:>9} {:>8} {:>8}", "case", "threads", "spheres", "steps", "sphere-steps/s", "contacts", "wall_s", "rt");
+    }
+    for case in cases {
+        let (settle0, timed0) = case.default_steps();
+        let settle = a.settle.unwrap_or(settle0);
+        let timed = a.steps.unwrap_or(timed0);
+        if timed == 0 {
+            bail!("--steps must be at least 1");
+        }
+        let mut w = case.build(a.seed);
+        let bar = ProgressBar::new(settle + timed);
+        bar.set_style(ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} steps {eta}")?);
+        bar.set_prefix(case.name());
+        let (wall, contacts) = pool.install(|| {
+            for k in 0..settle {
+                w.step();
+                if k % 1000 == 0 {
+                    bar.set_position(k);
+                }
+            }
+            let t0 = Instant::now();
+            let mut contacts = 0.0;
+            for k in 0..timed {
+                w.step();
+                let s = w.stats();
+                contacts += (2 * s.pair_contacts + s.wall_contacts) as f64;
+                if k % 1000 == 0 {
+                    bar.set_position(settle + k);
+                }
+            }
+            (t0.elapsed().as_secs_f64(), contacts)
+        });
+        bar.finish_and_clear();
+        let n = w.sphere_count();
+        let ssps = n as f64 * timed as f64 / wall;
+        let cps = contacts / (timed as f64 * n as f64);
+        let rtf = timed as f64 * w.params.time_step_s / wall;
+        let rss = peak_rss_bytes();
+        if a.json {
+            println!(
+                "{}",
+                serde_json::json!({
+                    "case": case.name(), "threads": threads, "spheres": n, "steps": timed,
+                    "sphere_steps_per_s": ssps, "contacts_per_sphere": cps, "wall_s": wall,
+                    "real_time_factor": rtf, "peak_rss_bytes": rss,
+                })
+            );
+        } else {
+            println!("{:<9} {:>7} {:>7} {:>8} {:>14.3e} {:>9.2} {:>8.2} {:>8.3}", case.name(), threads, n, timed, ssps, cps, wall, rtf);
+        }
+    }
+    Ok(())
+}

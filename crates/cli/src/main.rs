@@ -1,0 +1,41 @@
+//! `canetwin`: the command-line face of the sugarcane billet seed-meter digital twin.
+
+mod bench;
+mod impact;
+mod output;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// canetwin — digital twin of a sugarcane single-bud billet rake-bar chain seed meter.
+///
+/// All quantities are SI units (m, s, kg, N, Pa, rad) unless a flag's name says otherwise.
+#[derive(Parser)]
+#[command(name = "canetwin", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    verb: Verb,
+}
+
+#[derive(Subcommand)]
+enum Verb {
+    /// Single-contact verification run (Chung & Ooi 2011 tests): writes summary.json and history.csv.
+    Impact(impact::Args),
+    /// DEM throughput on the standard cases (spec/performance.md): sphere-steps per second.
+    Bench(bench::Args),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let r = match cli.verb {
+        Verb::Impact(a) => impact::run(a),
+        Verb::Bench(a) => bench::run(a),
+    };
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,128 @@
+//! The standard benchmark cases of `spec/performance.md`, built identically to the LIGGGHTS peer
+//! inputs in `tools/bench/`: a closed box of 6 planes, gravity −z, spheres (or 3-sphere clumps) on a
+//! jittered cubic lattice at rest, settled, then timed.
+
+use crate::boundary::WallShape;
+use crate::dynamics::ClumpTemplate;
+use crate::material::{ContactOptions, Material, MaterialTable, PairParams, RollingModel};
+use crate::math::{Quat, Real, Vec3};
+use crate::pipeline::{BodySpec, DemWorld, SimParams};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// A benchmark case.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BenchCase {
+    /// 600 spheres, d ~ U(25, 30) mm, in a 0.4 × 0.3 × 0.3 m box.
+    Box600,
+    /// 200 rigid 3-sphere clumps (d 25 mm, centres 12.5 mm apart) in the same box.
+    Clump200,
+    /// 20,000 spheres, box enlarged to 2.309 × 1.732 × 0.3 m to keep the bed height.
+    Box20k,
+}
+
+impl BenchCase {
+    /// All cases.
+    pub const ALL: [BenchCase; 3] = [BenchCase::Box600, BenchCase::Clump200, BenchCase::Box20k];
+
+    /// Case name as the CLI and the peer script use it.
+    pub fn name(self) -> &'static str {
+        match self {
+            BenchCase::Box600 => "box600",
+            BenchCase::Clump200 => "clump200",
+            BenchCase::Box20k => "box20k",
+        }
+    }
+
+    /// Case by name.
+    pub fn from_name(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|c| c.name() == s)
+    }
+
+    /// Default (settling steps, timed steps). box20k runs fewer steps than the spec's 25,000 + 50,000
+    /// so that a run stays within minutes; its bed has the same height and settles as fast.
+    pub fn default_steps(self) -> (u64, u64) {
+        match self {
+            BenchCase::Box600 | BenchCase::Clump200 => (25_000, 50_000),
+            BenchCase::Box20k => (10_000, 5_000),
+        }
+    }
+
+    /// Builds the world of the case with the given seed (lattice jitter and diameters).
+    pub fn build(self, seed: u64) -> DemWorld {
+        let (lx, ly, lz) = match self {
+            BenchCase::Box600 | BenchCase::Clump200 => (0.4, 0.3, 0.3),
+            BenchCase::Box20k => (2.309, 1.732, 0.3),
+        };
+        let mut mats = MaterialTable::new();
+        let m = mats.add(Material::from_youngs(3.0e7, 0.344, 1000.0));
+        mats.set_pair(
+            m,
+            m,
+            PairParams {
+                restitution: 0.668,
+                static_friction: 0.352,
+                rolling_friction: 0.0,
+            },
+        );
+        let mut params = SimParams::new(4e-5);
+        params.contact = ContactOptions {
+            rolling: RollingModel::None,
+            clamp_normal_force: false,
+        };
+        // The peer's neighbour skin.
+        params.skin_m = Some(0.0075);
+        let mut w = DemWorld::new(params, mats);
+        let planes = [
+            (Vec3::zeros(), Vec3::x()),
+            (Vec3::new(lx, 0.0, 0.0), -Vec3::x()),
+            (Vec3::zeros(), Vec3::y()),
+            (Vec3::new(0.0, ly, 0.0), -Vec3::y()),
+            (Vec3::zeros(), Vec3::z()),
+            (Vec3::new(0.0, 0.0, lz), -Vec3::z()),
+        ];
+        for (k, (p, n)) in planes.into_iter().enumerate() {
+            w.add_fixed_wall(&format!("wall{k}"), WallShape::Plane { point: p, normal: n }, m);
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let jitter = 0.0009;
+        let jit = |rng: &mut ChaCha8Rng| Vec3::new(rng.random_range(-jitter..jitter), rng.random_range(-jitter..jitter), rng.random_range(-jitter..jitter));
+        match self {
+            BenchCase::Box600 | BenchCase::Box20k => {
+                let n = if self == BenchCase::Box600 { 600 } else { 20_000 };
+                let (nx, ny) = ((lx / 0.032_f64).floor() as usize, (ly / 0.032_f64).floor() as usize);
+                for s in 0..n {
+                    let (i, j, k) = (s % nx, (s / nx) % ny, s / (nx * ny));
+                    let d: Real = rng.random_range(0.025..0.030);
+                    let t = w.add_template(ClumpTemplate::sphere(0.5 * d, 1000.0));
+                    let p = Vec3::new(0.016 + 0.032 * i as Real, 0.016 + 0.032 * j as Real, 0.016 + 0.032 * k as Real) + jit(&mut rng);
+                    w.add_body(&BodySpec {
+                        template: t,
+                        material: m,
+                        position: p,
+                        orientation: Quat::identity(),
+                        velocity: Vec3::zeros(),
+                        omega: Vec3::zeros(),
+                    });
+                }
+            }
+            BenchCase::Clump200 => {
+                let t = w.add_template(ClumpTemplate::row(3, 0.025, 0.05, 1000.0, 96));
+                let (nx, ny) = (7usize, 9usize);
+                for s in 0..200 {
+                    let (i, j, k) = (s % nx, (s / nx) % ny, s / (nx * ny));
+                    let p = Vec3::new(0.0275 + 0.055 * i as Real, 0.016 + 0.032 * j as Real, 0.016 + 0.032 * k as Real) + jit(&mut rng);
+                    w.add_body(&BodySpec {
+                        template: t,
+                        material: m,
+                        position: p,
+                        orientation: Quat::identity(),
+                        velocity: Vec3::zeros(),
+                        omega: Vec3::zeros(),
+                    });
+                }
+            }
+        }
+        w
+    }
+}

@@ -1,0 +1,8 @@
+//! Orchestration: the world, its step, and the observer through which results leave the engine.
+
+mod observer;
+mod par;
+mod world;
+
+pub use observer::{ContactKind, ContactReport, NullObserver, Observer, StepView};
+pub use world::{BodyId, BodySpec, BodyState, DemWorld, SimParams, StepStats, TemplateId};

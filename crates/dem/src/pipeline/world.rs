@@ -1,0 +1,962 @@
+//! The DEM world and its time step.
+//!
+//! Memory layout: bodies (clumps) are a compact `Vec` of plain structs; each body's spheres are
+//! contiguous in a sphere array that holds exactly what the contact kernel reads (position, velocity
+//! of the centre, body angular velocity, lever arm from the body's centre of mass, radius, body mass,
+//! material). Per-pair results and contact histories are parallel arrays aligned with the neighbour
+//! list. A step has three data-parallel phases — (A) integrate bodies and place their spheres,
+//! (B) evaluate contacts row by row of the pair list plus wall contacts sphere by sphere,
+//! (C) sum forces per body in a fixed order and finish the integration — so results are bitwise
+//! identical for any number of threads.
+
+use super::observer::{ContactKind, ContactReport, Observer, StepView};
+use super::par::{chunks, map_chunks, split_at_bounds};
+use crate::boundary::{KinematicBody, KinematicId, Pose, Wall, WallId};
+use crate::contact::{ContactHistory, ContactInput, hertz_mindlin};
+use crate::dynamics::{ClumpTemplate, Integrator, omega_from_angular_momentum};
+use crate::factory::ParticleFactory;
+use crate::geometry::neighbor::{CellGrid, NeighborList};
+use crate::material::{ContactOptions, MaterialId, MaterialTable, RollingModel};
+use crate::math::{Aabb, Quat, Real, Vec3};
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// Stable identifier of a body (never reused within a world).
+pub type BodyId = u64;
+/// Index of a clump template in the world.
+pub type TemplateId = usize;
+
+/// Global simulation parameters.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimParams {
+    /// Time step (s).
+    pub time_step_s: Real,
+    /// Gravitational acceleration (m/s²); default (0, 0, −9.81).
+    #[serde(default = "default_gravity")]
+    pub gravity_mps2: [Real; 3],
+    /// Integration scheme; default velocity Verlet.
+    #[serde(default)]
+    pub integrator: Integrator,
+    /// Contact law options (rolling model, normal-force clamp).
+    #[serde(default)]
+    pub contact: ContactOptions,
+    /// Verlet skin (m): pairs within r_i + r_j + skin are listed; the list is rebuilt when a sphere has
+    /// moved skin/2. `None` (default) = 0.5 × the largest sphere radius at the first step.
+    #[serde(default)]
+    pub skin_m: Option<Real>,
+    /// Bodies whose centre of mass leaves this box are removed (billets thrown out); `None` keeps all.
+    #[serde(default)]
+    pub domain: Option<Aabb>,
+}
+
+fn default_gravity() -> [Real; 3] {
+    [0.0, 0.0, -9.81]
+}
+
+impl SimParams {
+    /// Parameters with time step `dt` (s) and defaults for the rest.
+    pub fn new(time_step_s: Real) -> Self {
+        Self {
+            time_step_s,
+            gravity_mps2: default_gravity(),
+            integrator: Integrator::default(),
+            contact: ContactOptions::default(),
+            skin_m: None,
+            domain: None,
+        }
+    }
+}
+
+/// How to add a body.
+#[derive(Clone, Debug)]
+pub struct BodySpec {
+    /// Template id from [`DemWorld::add_template`].
+    pub template: TemplateId,
+    /// Material of all its spheres.
+    pub material: MaterialId,
+    /// Position of the centre of mass (m).
+    pub position: Vec3,
+    /// Orientation of the template's design frame in the world.
+    pub orientation: Quat,
+    /// Velocity of the centre of mass (m/s).
+    pub velocity: Vec3,
+    /// Angular velocity (rad/s).
+    pub omega: Vec3,
+}
+
+/// State of a body as seen from outside.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BodyState {
+    /// Stable id.
+    pub id: BodyId,
+    /// Template id.
+    pub template: TemplateId,
+    /// Centre of mass (m).
+    pub position: Vec3,
+    /// Velocity (m/s).
+    pub velocity: Vec3,
+    /// Orientation of the template's design frame.
+    pub orientation: Quat,
+    /// Angular velocity (rad/s).
+    pub omega: Vec3,
+    /// Angular momentum about the centre of mass (kg·m²/s).
+    pub angular_momentum: Vec3,
+    /// Mass (kg).
+    pub mass: Real,
+    /// Contact force received in the last step (N), gravity excluded.
+    pub contact_force: Vec3,
+    /// Contact torque about the centre of mass received in the last step (N·m).
+    pub contact_torque: Vec3,
+}
+
+/// Counters of the last step.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepStats {
+    /// Sphere pairs in the neighbour list.
+    pub listed_pairs: usize,
+    /// Sphere–sphere contacts (overlapping pairs).
+    pub pair_contacts: usize,
+    /// Sphere–wall contacts.
+    pub wall_contacts: usize,
+    /// Neighbour-list builds since the start.
+    pub list_builds: u64,
+}
+
+#[derive(Clone, Debug)]
+struct Body {
+    id: BodyId,
+    x: Vec3,
+    v: Vec3,
+    q: Quat,
+    l: Vec3,
+    w: Vec3,
+    mass: Real,
+    inv_mass: Real,
+    inv_inertia: Vec3,
+    isotropic: bool,
+    template: u32,
+    first: u32,
+    count: u32,
+    force: Vec3,
+    torque: Vec3,
+}
+
+/// What the contact kernel reads about a sphere.
+#[derive(Clone, Copy, Debug, Default)]
+struct SphereKin {
+    x: Vec3,
+    v: Vec3,
+    w: Vec3,
+    arm: Vec3,
+    r: Real,
+    m: Real,
+    mat: MaterialId,
+    body: u32,
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+struct PairOut {
+    f: Vec3,
+    ti: Vec3,
+    tj: Vec3,
+    active: bool,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct WallContact {
+    sphere: u32,
+    wall: u32,
+    point: Vec3,
+    normal: Vec3,
+    overlap: Real,
+    force: Vec3,
+    torque: Vec3,
+    wall_torque: Vec3,
+    hist: ContactHistory,
+}
+
+/// A DEM simulation: materials, bodies, walls, kinematic bodies, factories and the step.
+pub struct DemWorld {
+    /// Global parameters (time step, gravity, integrator, contact options).
+    pub params: SimParams,
+    /// Materials and pair parameters.
+    pub materials: MaterialTable,
+    time: Real,
+    steps: u64,
+    next_id: BodyId,
+    templates: Vec<Arc<ClumpTemplate>>,
+    bodies: Vec<Body>,
+    kin: Vec<SphereKin>,
+    offsets: Vec<Vec3>,
+    kinematic: Vec<KinematicBody>,
+    walls: Vec<Wall>,
+    factories: Vec<ParticleFactory>,
+    nlist: NeighborList,
+    pair_hist: Vec<ContactHistory>,
+    pair_out: Vec<PairOut>,
+    wall_start: Vec<u32>,
+    wall_contacts: Vec<WallContact>,
+    kin_loads: Vec<(Vec3, Vec3)>,
+    skin: Real,
+    needs_rebuild: bool,
+    stats: StepStats,
+}
+
+impl DemWorld {
+    /// An empty world.
+    pub fn new(params: SimParams, materials: MaterialTable) -> Self {
+        Self {
+            params,
+            materials,
+            time: 0.0,
+            steps: 0,
+            next_id: 0,
+            templates: Vec::new(),
+            bodies: Vec::new(),
+            kin: Vec::new(),
+            offsets: Vec::new(),
+            kinematic: Vec::new(),
+            walls: Vec::new(),
+            factories: Vec::new(),
+            nlist: NeighborList::default(),
+            pair_hist: Vec::new(),
+            pair_out: Vec::new(),
+            wall_start: vec![0],
+            wall_contacts: Vec::new(),
+            kin_loads: Vec::new(),
+            skin: 0.0,
+            needs_rebuild: true,
+            stats: StepStats::default(),
+        }
+    }
+
+    /// Simulated time (s).
+    pub fn time(&self) -> Real {
+        self.time
+    }
+
+    /// Sets the simulated time (s), e.g. to start a scenario at t ≠ 0.
+    pub fn set_time(&mut self, t: Real) {
+        self.time = t;
+    }
+
+    /// Steps taken.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// Counters of the last step.
+    pub fn stats(&self) -> StepStats {
+        self.stats
+    }
+
+    /// Registers a clump template.
+    pub fn add_template(&mut self, t: ClumpTemplate) -> TemplateId {
+        self.templates.push(Arc::new(t));
+        self.templates.len() - 1
+    }
+
+    /// A template by id.
+    pub fn template(&self, id: TemplateId) -> &ClumpTemplate {
+        &self.templates[id]
+    }
+
+    /// Adds a kinematic body.
+    pub fn add_kinematic(&mut self, k: KinematicBody) -> KinematicId {
+        let mut k = k;
+        k.update(self.time);
+        self.kinematic.push(k);
+        self.kin_loads.push((Vec3::zeros(), Vec3::zeros()));
+        self.kinematic.len() - 1
+    }
+
+    /// Adds a wall (its owner must exist).
+    pub fn add_wall(&mut self, w: Wall) -> WallId {
+        assert!(w.body < self.kinematic.len(), "wall owner must be added first");
+        self.walls.push(w);
+        self.walls.len() - 1
+    }
+
+    /// Adds a fixed wall, creating a fixed kinematic body to own it.
+    pub fn add_fixed_wall(&mut self, name: &str, shape: crate::boundary::WallShape, material: MaterialId) -> WallId {
+        let k = self.add_kinematic(KinematicBody::new(name, crate::boundary::Motion::Fixed));
+        self.add_wall(Wall {
+            name: name.to_string(),
+            shape,
+            material,
+            body: k,
+        })
+    }
+
+    /// Adds a particle factory; it inserts bodies at the end of each step.
+    pub fn add_factory(&mut self, f: ParticleFactory) {
+        self.factories.push(f);
+    }
+
+    /// The factories.
+    pub fn factories(&self) -> &[ParticleFactory] {
+        &self.factories
+    }
+
+    /// Walls.
+    pub fn walls(&self) -> &[Wall] {
+        &self.walls
+    }
+
+    /// Kinematic bodies.
+    pub fn kinematic_bodies(&self) -> &[KinematicBody] {
+        &self.kinematic
+    }
+
+    /// Mutable access to a kinematic body (its motion, start time…).
+    pub fn kinematic_mut(&mut self, id: KinematicId) -> &mut KinematicBody {
+        &mut self.kinematic[id]
+    }
+
+    /// Sets the pose and velocities of an externally driven kinematic body for the next step:
+    /// position of the reference point (m), orientation, velocity (m/s), angular velocity (rad/s).
+    pub fn set_kinematic_state(&mut self, id: KinematicId, position: Vec3, orientation: Quat, velocity: Vec3, omega: Vec3) {
+        let k = &mut self.kinematic[id];
+        k.position = position;
+        k.orientation = orientation;
+        k.velocity = velocity;
+        k.omega = omega;
+    }
+
+    /// Force (N) and torque about its reference point (N·m) the kinematic body received from the
+    /// spheres in the last step.
+    pub fn kinematic_load(&self, id: KinematicId) -> (Vec3, Vec3) {
+        self.kin_loads[id]
+    }
+
+    /// Adds a body and returns its id.
+    pub fn add_body(&mut self, spec: &BodySpec) -> BodyId {
+        let t = self.templates[spec.template].clone();
+        let q = spec.orientation * t.to_design;
+        let inv_inertia = t.principal_inertia.map(|i| 1.0 / i);
+        let isotropic = t.len() == 1
+            || ((t.principal_inertia.x - t.principal_inertia.z).abs() <= 1e-12 * t.principal_inertia.z);
+        let w = spec.omega;
+        let inertia_world = |v: &Vec3| q.transform_vector(&q.inverse_transform_vector(v).component_mul(&t.principal_inertia));
+        let id = self.next_id;
+        self.next_id += 1;
+        let first = self.kin.len() as u32;
+        let b = Body {
+            id,
+            x: spec.position,
+            v: spec.velocity,
+            q,
+            l: inertia_world(&w),
+            w,
+            mass: t.mass_kg,
+            inv_mass: 1.0 / t.mass_kg,
+            inv_inertia,
+            isotropic,
+            template: spec.template as u32,
+            first,
+            count: t.len() as u32,
+            force: Vec3::zeros(),
+            torque: Vec3::zeros(),
+        };
+        for (o, &r) in t.offsets.iter().zip(&t.radii) {
+            let arm = q.transform_vector(o);
+            self.kin.push(SphereKin {
+                x: b.x + arm,
+                v: b.v + w.cross(&arm),
+                w,
+                arm,
+                r,
+                m: b.mass,
+                mat: spec.material,
+                body: self.bodies.len() as u32,
+            });
+            self.offsets.push(*o);
+        }
+        self.bodies.push(b);
+        self.wall_start.push(*self.wall_start.last().unwrap());
+        self.needs_rebuild = true;
+        id
+    }
+
+    /// Number of bodies.
+    pub fn body_count(&self) -> usize {
+        self.bodies.len()
+    }
+
+    /// Number of spheres.
+    pub fn sphere_count(&self) -> usize {
+        self.kin.len()
+    }
+
+    /// State of the body at index `k` (0..body_count; indices shift when bodies are removed).
+    pub fn body_state_at(&self, k: usize) -> BodyState {
+        let b = &self.bodies[k];
+        let t = &self.templates[b.template as usize];
+        BodyState {
+            id: b.id,
+            template: b.template as usize,
+            position: b.x,
+            velocity: b.v,
+            orientation: b.q * t.to_design.inverse(),
+            omega: b.w,
+            angular_momentum: b.l,
+            mass: b.mass,
+            contact_force: b.force - self.gravity() * b.mass,
+            contact_torque: b.torque,
+        }
+    }
+
+    /// State of a body by id (linear search; use [`DemWorld::body_state_at`] in loops).
+    pub fn body_state(&self, id: BodyId) -> Option<BodyState> {
+        self.bodies.iter().position(|b| b.id == id).map(|k| self.body_state_at(k))
+    }
+
+    /// Sphere centres (m) and radii (m) of the body at index `k`.
+    pub fn body_spheres(&self, k: usize) -> impl Iterator<Item = (Vec3, Real)> + '_ {
+        let b = &self.bodies[k];
+        self.kin[b.first as usize..(b.first + b.count) as usize].iter().map(|s| (s.x, s.r))
+    }
+
+    /// All sphere centres (m), radii (m) and owning body indices.
+    pub fn spheres(&self) -> impl Iterator<Item = (Vec3, Real, usize)> + '_ {
+        self.kin.iter().map(|s| (s.x, s.r, s.body as usize))
+    }
+
+    /// Gravity vector (m/s²).
+    pub fn gravity(&self) -> Vec3 {
+        Vec3::from(self.params.gravity_mps2)
+    }
+
+    /// Total kinetic energy, translational + rotational (J).
+    pub fn kinetic_energy(&self) -> Real {
+        self.bodies.iter().map(|b| 0.5 * b.mass * b.v.norm_squared() + 0.5 * b.w.dot(&b.l)).sum()
+    }
+
+    /// Gravitational potential energy relative to the origin (J).
+    pub fn potential_energy(&self) -> Real {
+        let g = self.gravity();
+        self.bodies.iter().map(|b| -b.mass * g.dot(&b.x)).sum()
+    }
+
+    /// Sets the velocity (m/s) and angular velocity (rad/s) of the body at index `k`.
+    pub fn set_body_velocity(&mut self, k: usize, v: Vec3, w: Vec3) {
+        let t = self.templates[self.bodies[k].template as usize].clone();
+        let b = &mut self.bodies[k];
+        b.v = v;
+        b.w = w;
+        b.l = b.q.transform_vector(&b.q.inverse_transform_vector(&w).component_mul(&t.principal_inertia));
+        let (first, count) = (b.first as usize, b.count as usize);
+        for s in &mut self.kin[first..first + count] {
+            s.v = v + w.cross(&s.arm);
+            s.w = w;
+        }
+    }
+
+    /// Advances one time step.
+    pub fn step(&mut self) {
+        self.step_with(&mut super::observer::NullObserver);
+    }
+
+    /// Advances `n` steps.
+    pub fn run(&mut self, n: u64, obs: &mut dyn Observer) {
+        for _ in 0..n {
+            self.step_with(obs);
+        }
+    }
+
+    /// Advances one time step and reports to `obs`.
+    pub fn step_with(&mut self, obs: &mut dyn Observer) {
+        let dt = self.params.time_step_s;
+        let t_new = self.time + dt;
+        if self.skin <= 0.0 {
+            let rmax = self.kin.iter().map(|s| s.r).fold(0.0, Real::max);
+            self.skin = self.params.skin_m.unwrap_or(0.5 * rmax);
+        }
+        for k in &mut self.kinematic {
+            k.update(t_new);
+        }
+        let max_disp2 = self.phase_a(dt);
+        let half = 0.5 * self.skin;
+        if self.needs_rebuild || max_disp2 > half * half {
+            self.rebuild();
+        }
+        self.phase_b(dt);
+        self.phase_c(dt);
+        self.accumulate_kinematic_loads();
+        self.time = t_new;
+        self.steps += 1;
+        obs.after_step(&StepView { world: self });
+        self.remove_outside(obs);
+        self.run_factories(obs);
+    }
+
+    /// Phase A: first half of the integration, then sphere placement. Returns the largest squared
+    /// sphere displacement since the last list build.
+    fn phase_a(&mut self, dt: Real) -> Real {
+        let verlet = self.params.integrator == Integrator::VelocityVerlet;
+        let ranges = chunks(self.bodies.len(), 512);
+        let body_bounds: Vec<usize> = std::iter::once(0).chain(ranges.iter().map(|r| r.end)).collect();
+        let sphere_bounds: Vec<usize> = body_bounds
+            .iter()
+            .map(|&b| if b < self.bodies.len() { self.bodies[b].first as usize } else { self.kin.len() })
+            .collect();
+        let offsets = &self.offsets;
+        let ref_pos = &self.nlist.ref_pos;
+        let have_ref = ref_pos.len() == self.kin.len();
+        let body_parts = split_at_bounds(&mut self.bodies, &body_bounds);
+        let kin_parts = split_at_bounds(&mut self.kin, &sphere_bounds);
+        let work = |(bodies, kin): (&mut [Body], &mut [SphereKin])| -> Real {
+            let base = kin.first().map(|_| bodies[0].first as usize).unwrap_or(0);
+            let mut max2: Real = 0.0;
+            for b in bodies.iter_mut() {
+                if verlet {
+                    b.v += b.force * (0.5 * dt * b.inv_mass);
+                    b.x += b.v * dt;
+                    b.l += b.torque * (0.5 * dt);
+                    b.q = crate::dynamics::rotate_body(&b.q, &b.inv_inertia, &b.l, dt, b.isotropic);
+                    b.w = omega_from_angular_momentum(&b.q, &b.inv_inertia, &b.l);
+                }
+                let s0 = b.first as usize - base;
+                for (k, s) in kin[s0..s0 + b.count as usize].iter_mut().enumerate() {
+                    let arm = b.q.transform_vector(&offsets[b.first as usize + k]);
+                    s.arm = arm;
+                    s.x = b.x + arm;
+                    s.v = b.v + b.w.cross(&arm);
+                    s.w = b.w;
+                    if have_ref {
+                        max2 = max2.max((s.x - ref_pos[b.first as usize + k]).norm_squared());
+                    }
+                }
+            }
+            max2
+        };
+        let parts: Vec<(&mut [Body], &mut [SphereKin])> = body_parts.into_iter().zip(kin_parts).collect();
+        let max2 = if parts.len() <= 1 {
+            parts.into_iter().map(work).fold(0.0, Real::max)
+        } else {
+            use rayon::prelude::*;
+            parts.into_par_iter().map(work).reduce(|| 0.0, Real::max)
+        };
+        if have_ref { max2 } else { Real::INFINITY }
+    }
+
+    fn rebuild(&mut self) {
+        let pos: Vec<Vec3> = self.kin.iter().map(|s| s.x).collect();
+        let radius: Vec<Real> = self.kin.iter().map(|s| s.r).collect();
+        let body: Vec<u32> = self.kin.iter().map(|s| s.body).collect();
+        let rmax = radius.iter().copied().fold(0.0, Real::max);
+        let grid = CellGrid::new(&pos, 2.0 * rmax + self.skin);
+        let ranges = chunks(pos.len(), 1024);
+        let skin = self.skin;
+        let blocks = map_chunks(&ranges, |r| grid.rows(r, &pos, &radius, &body, skin));
+        let list = NeighborList::assemble(blocks, &pos, self.nlist.builds + 1);
+        self.pair_hist = list.transfer(&self.nlist, &self.pair_hist);
+        self.nlist = list;
+        self.pair_out = vec![PairOut::default(); self.nlist.len()];
+        self.needs_rebuild = false;
+    }
+
+    /// Phase B: contact forces of every listed pair, and wall contacts of every sphere.
+    fn phase_b(&mut self, dt: Real) {
+        let n = self.kin.len();
+        let ranges = chunks(n, 256);
+        let row_bounds: Vec<usize> = std::iter::once(0)
+            .chain(ranges.iter().map(|r| self.nlist.row_start[r.end] as usize))
+            .collect();
+        let out_parts = split_at_bounds(&mut self.pair_out, &row_bounds);
+        let hist_parts = split_at_bounds(&mut self.pair_hist, &row_bounds);
+        let kin = &self.kin;
+        let nl = &self.nlist;
+        let mats = &self.materials;
+        let opts = self.params.contact;
+        let walls = &self.walls;
+        let kinematic = &self.kinematic;
+        let poses: Vec<Pose> = self
+            .kinematic
+            .iter()
+            .map(|k| Pose {
+                position: k.position,
+                orientation: k.orientation,
+            })
+            .collect();
+        let old_start = &self.wall_start;
+        let old_wc = &self.wall_contacts;
+        let type_a = matches!(opts.rolling, RollingModel::ConstantTorque);
+        let work = |((range, out), hist): ((std::ops::Range<usize>, &mut [PairOut]), &mut [ContactHistory])| {
+            let base = nl.row_start[range.start] as usize;
+            let mut pair_contacts = 0usize;
+            for i in range.clone() {
+                let ki = kin[i];
+                for k in nl.row(i) {
+                    let kj = kin[nl.cols[k] as usize];
+                    let d = ki.x - kj.x;
+                    let dist2 = d.norm_squared();
+                    let rs = ki.r + kj.r;
+                    let o = &mut out[k - base];
+                    let h = &mut hist[k - base];
+                    if dist2 >= rs * rs {
+                        *o = PairOut::default();
+                        *h = ContactHistory::default();
+                        continue;
+                    }
+                    pair_contacts += 1;
+                    let dist = dist2.sqrt();
+                    let nrm = d / dist;
+                    let delta = rs - dist;
+                    let ci = nrm * (-(ki.r - 0.5 * delta));
+                    let cj = nrm * (kj.r - 0.5 * delta);
+                    let vi = ki.v + ki.w.cross(&ci);
+                    let vj = kj.v + kj.w.cross(&cj);
+                    let arm_i = ki.arm + ci;
+                    let arm_j = kj.arm + cj;
+                    let k_ij = mats.constants(ki.mat, kj.mat);
+                    let (ai, aj) = if type_a && k_ij.mu_r > 0.0 { (arm_i.norm(), arm_j.norm()) } else { (0.0, 0.0) };
+                    let input = ContactInput {
+                        normal: nrm,
+                        overlap: delta,
+                        r_eff: ki.r * kj.r / rs,
+                        m_eff: ki.m * kj.m / (ki.m + kj.m),
+                        v_rel: vi - vj,
+                        omega_i: ki.w,
+                        omega_j: kj.w,
+                        arm_i: ai,
+                        arm_j: aj,
+                    };
+                    let res = hertz_mindlin(&input, k_ij, &opts, h, dt);
+                    *o = PairOut {
+                        f: res.force,
+                        ti: arm_i.cross(&res.force) + res.roll_torque_i,
+                        tj: arm_j.cross(&(-res.force)) + res.roll_torque_j,
+                        active: true,
+                    };
+                }
+            }
+            // Walls, sphere by sphere.
+            let mut counts = Vec::with_capacity(range.len());
+            let mut wc: Vec<WallContact> = Vec::new();
+            let mut hits = Vec::new();
+            let mut scratch = Vec::new();
+            let mut mesh_out = Vec::new();
+            for i in range {
+                let s = kin[i];
+                let before = wc.len();
+                let old = &old_wc[old_start[i] as usize..old_start[i + 1] as usize];
+                let mut used = [false; 16];
+                for (wi, wall) in walls.iter().enumerate() {
+                    hits.clear();
+                    wall.sphere_contacts(&poses[wall.body], &s.x, s.r, &mut scratch, &mut mesh_out, &mut hits);
+                    for hit in &hits {
+                        // Carry the history of the old contact with this wall whose normal is closest.
+                        let mut best: Option<usize> = None;
+                        let mut best_dot = 0.5;
+                        for (k, oc) in old.iter().enumerate() {
+                            if oc.wall as usize == wi && !used.get(k).copied().unwrap_or(false) {
+                                let d = oc.normal.dot(&hit.normal);
+                                if d > best_dot {
+                                    best_dot = d;
+                                    best = Some(k);
+                                }
+                            }
+                        }
+                        let mut hist = match best {
+                            Some(k) => {
+                                if k < used.len() {
+                                    used[k] = true;
+                                }
+                                old[k].hist
+                            }
+                            None => ContactHistory::default(),
+                        };
+                        let kb: &KinematicBody = &kinematic[wall.body];
+                        let c_off = hit.point - s.x;
+                        let vi = s.v + s.w.cross(&c_off);
+                        let vw = kb.point_velocity(&hit.point);
+                        let arm = s.arm + c_off;
+                        let kc = mats.constants(s.mat, wall.material);
+                        let input = ContactInput {
+                            normal: hit.normal,
+                            overlap: hit.overlap,
+                            r_eff: s.r,
+                            m_eff: s.m,
+                            v_rel: vi - vw,
+                            omega_i: s.w,
+                            omega_j: kb.omega,
+                            arm_i: if type_a && kc.mu_r > 0.0 { arm.norm() } else { 0.0 },
+                            arm_j: 0.0,
+                        };
+                        let res = hertz_mindlin(&input, kc, &opts, &mut hist, dt);
+                        wc.push(WallContact {
+                            sphere: i as u32,
+                            wall: wi as u32,
+                            point: hit.point,
+                            normal: hit.normal,
+                            overlap: hit.overlap,
+                            force: res.force,
+                            torque: arm.cross(&res.force) + res.roll_torque_i,
+                            wall_torque: res.roll_torque_j,
+                            hist,
+                        });
+                    }
+                }
+                counts.push((wc.len() - before) as u32);
+            }
+            (pair_contacts, counts, wc)
+        };
+        let items: Vec<_> = ranges.into_iter().zip(out_parts).zip(hist_parts).collect();
+        let results: Vec<(usize, Vec<u32>, Vec<WallContact>)> = if items.len() <= 1 {
+            items.into_iter().map(work).collect()
+        } else {
+            use rayon::prelude::*;
+            items.into_par_iter().map(work).collect()
+        };
+        let mut wall_start = Vec::with_capacity(n + 1);
+        wall_start.push(0u32);
+        let mut wall_contacts = Vec::with_capacity(self.wall_contacts.len());
+        let mut pair_contacts = 0;
+        for (pc, counts, wc) in results {
+            pair_contacts += pc;
+            for c in counts {
+                let last = *wall_start.last().unwrap();
+                wall_start.push(last + c);
+            }
+            wall_contacts.extend(wc);
+        }
+        if n == 0 {
+            wall_start = vec![0];
+        }
+        self.wall_start = wall_start;
+        self.wall_contacts = wall_contacts;
+        self.stats = StepStats {
+            listed_pairs: self.nlist.len(),
+            pair_contacts,
+            wall_contacts: self.wall_contacts.len(),
+            list_builds: self.nlist.builds,
+        };
+    }
+
+    /// Phase C: per-body force and torque sums in a fixed order, then the second half of the
+    /// integration.
+    fn phase_c(&mut self, dt: Real) {
+        let verlet = self.params.integrator == Integrator::VelocityVerlet;
+        let g = self.gravity();
+        let ranges = chunks(self.bodies.len(), 512);
+        let bounds: Vec<usize> = std::iter::once(0).chain(ranges.iter().map(|r| r.end)).collect();
+        let parts = split_at_bounds(&mut self.bodies, &bounds);
+        let nl = &self.nlist;
+        let out = &self.pair_out;
+        let ws = &self.wall_start;
+        let wc = &self.wall_contacts;
+        let work = |bodies: &mut [Body]| {
+            for b in bodies.iter_mut() {
+                let mut f = Vec3::zeros();
+                let mut t = Vec3::zeros();
+                for s in b.first as usize..(b.first + b.count) as usize {
+                    for k in nl.row(s) {
+                        f += out[k].f;
+                        t += out[k].ti;
+                    }
+                    for &k in &nl.trans[nl.trans_start[s] as usize..nl.trans_start[s + 1] as usize] {
+                        f -= out[k as usize].f;
+                        t += out[k as usize].tj;
+                    }
+                    for c in &wc[ws[s] as usize..ws[s + 1] as usize] {
+                        f += c.force;
+                        t += c.torque;
+                    }
+                }
+                b.force = f + g * b.mass;
+                b.torque = t;
+                if verlet {
+                    b.v += b.force * (0.5 * dt * b.inv_mass);
+                    b.l += b.torque * (0.5 * dt);
+                } else {
+                    b.v += b.force * (dt * b.inv_mass);
+                    b.l += b.torque * dt;
+                    b.x += b.v * dt;
+                    b.q = crate::dynamics::rotate_body(&b.q, &b.inv_inertia, &b.l, dt, b.isotropic);
+                }
+                b.w = omega_from_angular_momentum(&b.q, &b.inv_inertia, &b.l);
+            }
+        };
+        if parts.len() <= 1 {
+            parts.into_iter().for_each(work);
+        } else {
+            use rayon::prelude::*;
+            parts.into_par_iter().for_each(work);
+        }
+    }
+
+    fn accumulate_kinematic_loads(&mut self) {
+        for l in &mut self.kin_loads {
+            *l = (Vec3::zeros(), Vec3::zeros());
+        }
+        for c in &self.wall_contacts {
+            let w = &self.walls[c.wall as usize];
+            let k = &self.kinematic[w.body];
+            let f = -c.force;
+            let load = &mut self.kin_loads[w.body];
+            load.0 += f;
+            load.1 += (c.point - k.position).cross(&f) + c.wall_torque;
+        }
+    }
+
+    /// Removes every body for which `remove` returns true, keeping the order of the others and the
+    /// contact histories between them. Returns the removed bodies' last states.
+    pub fn remove_bodies_where(&mut self, mut remove: impl FnMut(&BodyState) -> bool) -> Vec<BodyState> {
+        let states: Vec<BodyState> = (0..self.bodies.len()).map(|k| self.body_state_at(k)).collect();
+        let keep: Vec<bool> = states.iter().map(|s| !remove(s)).collect();
+        if keep.iter().all(|&k| k) {
+            return Vec::new();
+        }
+        let removed: Vec<BodyState> = states.iter().zip(&keep).filter(|(_, k)| !**k).map(|(s, _)| *s).collect();
+        let mut map: Vec<Option<u32>> = vec![None; self.kin.len()];
+        let mut bodies = Vec::with_capacity(self.bodies.len());
+        let mut kin = Vec::with_capacity(self.kin.len());
+        let mut offsets = Vec::with_capacity(self.kin.len());
+        let mut wall_start = vec![0u32];
+        let mut wall_contacts = Vec::with_capacity(self.wall_contacts.len());
+        for (b, &k) in self.bodies.iter().zip(&keep) {
+            if !k {
+                continue;
+            }
+            let mut nb = b.clone();
+            let new_body = bodies.len() as u32;
+            nb.first = kin.len() as u32;
+            for s in b.first as usize..(b.first + b.count) as usize {
+                map[s] = Some(kin.len() as u32);
+                let mut sk = self.kin[s];
+                sk.body = new_body;
+                for c in &self.wall_contacts[self.wall_start[s] as usize..self.wall_start[s + 1] as usize] {
+                    let mut c = *c;
+                    c.sphere = kin.len() as u32;
+                    wall_contacts.push(c);
+                }
+                wall_start.push(wall_contacts.len() as u32);
+                kin.push(sk);
+                offsets.push(self.offsets[s]);
+            }
+            bodies.push(nb);
+        }
+        let new_pos: Vec<Vec3> = kin.iter().map(|s: &SphereKin| s.x).collect();
+        let (list, hist) = self.nlist.remap(&map, &self.pair_hist, &new_pos);
+        let (_, outs) = self.nlist.remap(&map, &self.pair_out, &new_pos);
+        self.nlist = list;
+        self.pair_hist = hist;
+        self.pair_out = outs;
+        self.bodies = bodies;
+        self.kin = kin;
+        self.offsets = offsets;
+        self.wall_start = wall_start;
+        self.wall_contacts = wall_contacts;
+        removed
+    }
+
+    fn remove_outside(&mut self, obs: &mut dyn Observer) {
+        if let Some(domain) = self.params.domain {
+            let removed = self.remove_bodies_where(|s| !domain.contains(&s.position));
+            if !removed.is_empty() {
+                obs.bodies_removed(self.time, &removed);
+            }
+        }
+    }
+
+    fn run_factories(&mut self, obs: &mut dyn Observer) {
+        if self.factories.is_empty() {
+            return;
+        }
+        let mut factories = std::mem::take(&mut self.factories);
+        let mut ids = Vec::new();
+        for f in &mut factories {
+            f.insert_due(self, &mut ids);
+        }
+        self.factories = factories;
+        if !ids.is_empty() {
+            obs.bodies_inserted(self.time, &ids);
+        }
+    }
+
+    /// Smallest clearance (m) between a candidate sphere (centre `c`, radius `r`) and every existing
+    /// sphere and wall; negative when it would overlap.
+    pub fn clearance(&self, c: &Vec3, r: Real) -> Real {
+        let mut m = Real::INFINITY;
+        for s in &self.kin {
+            m = m.min((s.x - c).norm() - s.r - r);
+        }
+        for w in &self.walls {
+            let k = &self.kinematic[w.body];
+            let pose = Pose {
+                position: k.position,
+                orientation: k.orientation,
+            };
+            m = m.min(w.clearance(&pose, c, r));
+        }
+        m
+    }
+
+    pub(crate) fn contact_reports(&self) -> Vec<ContactReport> {
+        let mut v = Vec::new();
+        for i in 0..self.kin.len() {
+            for k in self.nlist.row(i) {
+                let o = &self.pair_out[k];
+                if !o.active {
+                    continue;
+                }
+                let (a, b) = (&self.kin[i], &self.kin[self.nlist.cols[k] as usize]);
+                let d = a.x - b.x;
+                let dist = d.norm();
+                let n = d / dist;
+                let delta = a.r + b.r - dist;
+                v.push(ContactReport {
+                    kind: ContactKind::Pair {
+                        body_i: self.bodies[a.body as usize].id,
+                        body_j: self.bodies[b.body as usize].id,
+                    },
+                    point: a.x - n * (a.r - 0.5 * delta),
+                    normal: n,
+                    overlap: delta,
+                    force: o.f,
+                });
+            }
+        }
+        for c in &self.wall_contacts {
+            v.push(ContactReport {
+                kind: ContactKind::Wall {
+                    body: self.bodies[self.kin[c.sphere as usize].body as usize].id,
+                    wall: c.wall as usize,
+                },
+                point: c.point,
+                normal: c.normal,
+                overlap: c.overlap,
+                force: c.force,
+            });
+        }
+        v
+    }
+
+    /// Hash of the full dynamic state (positions, velocities, orientations, angular momenta, contact
+    /// histories) as raw bits: equal hashes mean bitwise-identical states.
+    pub fn state_hash(&self) -> u64 {
+        // FNV-1a over the bit patterns, in body order.
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        let mut eat = |x: Real| {
+            for b in x.to_bits().to_le_bytes() {
+                h ^= b as u64;
+                h = h.wrapping_mul(0x0000_0100_0000_01b3);
+            }
+        };
+        for b in &self.bodies {
+            for v in [b.x, b.v, b.l, b.w, b.force, b.torque] {
+                v.iter().for_each(|&x| eat(x));
+            }
+            b.q.coords.iter().for_each(|&x| eat(x));
+        }
+        for hst in &self.pair_hist {
+            hst.xi.iter().for_each(|&x| eat(x));
+        }
+        for c in &self.wall_contacts {
+            c.hist.xi.iter().for_each(|&x| eat(x));
+        }
+        h
+    }
+}

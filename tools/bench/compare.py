@@ -1,0 +1,157 @@
+#!/usr/bin/env python3
+"""Benchmark canetwin against the LIGGGHTS peer (Python 3.11, standard library only).
+
+For every case and thread/rank count it runs ours and the peer alternately
+(ours, peer, ours, peer, ...) --pairs times and prints the medians:
+
+  box600   at 1 and 2 threads/ranks
+  clump200 at 1 (LIGGGHTS-PUBLIC multisphere is serial only)
+  box20k   at 1 and 2
+
+Ours:  <ours> bench --case CASE --threads N --json   (one JSON line on stdout)
+Peer:  liggghts -in ... (1 rank), mpirun --allow-run-as-root -np 2 liggghts -in ... (2 ranks),
+       prepared in a temporary directory by liggghts_gen.py.
+
+Examples:
+  python3 tools/bench/compare.py                       # everything, 3 pairs
+  python3 tools/bench/compare.py --peer-only --pairs 1 --cases box600,clump200
+  python3 tools/bench/compare.py --json bench.json --steps box20k=25000,50000
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import liggghts_gen as lg  # noqa: E402
+
+PLAN: list[tuple[str, int]] = [
+    ("box600", 1), ("box600", 2),
+    ("clump200", 1),
+    ("box20k", 1), ("box20k", 2),
+]
+
+
+def run_ours(binary: str, case: str, threads: int, timeout: float | None) -> dict:
+    cmd = [binary, "bench", "--case", case, "--threads", str(threads), "--json"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed (rc={proc.returncode}):\n"
+                           + proc.stdout[-2000:] + proc.stderr[-2000:])
+    for line in reversed(proc.stdout.splitlines()):
+        line = line.strip()
+        if line.startswith("{"):
+            try:
+                d = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if "sphere_steps_per_s" in d:
+                return d
+    raise RuntimeError(f"no JSON result line from {' '.join(cmd)}:\n{proc.stdout[-2000:]}")
+
+
+def median(xs: list[float]) -> float | None:
+    return statistics.median(xs) if xs else None
+
+
+def fmt(x: float | None, scale: float = 1.0, nd: int = 2) -> str:
+    return "-" if x is None else f"{x / scale:.{nd}f}"
+
+
+def parse_steps(items: list[str]) -> dict[str, tuple[int, int]]:
+    out = {}
+    for it in items:
+        name, _, val = it.partition("=")
+        settle, _, timed = val.partition(",")
+        if name not in lg.CASES or not settle or not timed:
+            raise SystemExit(f"bad --steps {it!r}; expected CASE=SETTLE,TIMED")
+        out[name] = (int(settle), int(timed))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--ours", default="target/release/canetwin", help="canetwin binary (default: %(default)s)")
+    ap.add_argument("--pairs", type=int, default=3, help="ours/peer pairs per case and count (default: 3)")
+    ap.add_argument("--cases", default=",".join(dict.fromkeys(c for c, _ in PLAN)),
+                    help="comma-separated cases (default: %(default)s)")
+    ap.add_argument("--threads", default=None,
+                    help="comma-separated thread/rank counts to keep (default: all in the plan)")
+    ap.add_argument("--peer-only", action="store_true", help="run only LIGGGHTS")
+    ap.add_argument("--ours-only", action="store_true", help="run only canetwin")
+    ap.add_argument("--liggghts", default=None, help="LIGGGHTS binary (default: liggghts on PATH)")
+    ap.add_argument("--steps", action="append", default=[], metavar="CASE=SETTLE,TIMED",
+                    help="override the peer's settle/timed step counts for a case (repeatable)")
+    ap.add_argument("--timeout", type=float, default=None, help="per-run timeout in seconds")
+    ap.add_argument("--keep", type=Path, default=None, help="copy each peer run directory here")
+    ap.add_argument("--json", type=Path, default=None, help="write all runs and medians to this file")
+    a = ap.parse_args(argv)
+
+    cases = [c.strip() for c in a.cases.split(",") if c.strip()]
+    for c in cases:
+        if c not in lg.CASES:
+            raise SystemExit(f"unknown case {c!r}; known: {', '.join(lg.CASES)}")
+    keep_n = {int(t) for t in a.threads.split(",")} if a.threads else None
+    steps = parse_steps(a.steps)
+    plan = [(c, n) for c, n in PLAN if c in cases and (keep_n is None or n in keep_n)]
+    do_ours, do_peer = not a.peer_only, not a.ours_only
+    binary = (a.liggghts or lg.find_liggghts()) if do_peer else None
+    if do_ours and not Path(a.ours).exists():
+        raise SystemExit(f"our binary {a.ours} not found (build it, pass --ours, or use --peer-only)")
+
+    results = []
+    for case_name, n in plan:
+        case = lg.case_with_steps(case_name, *steps.get(case_name, (None, None)))
+        ours_runs, peer_runs = [], []
+        for p in range(a.pairs):
+            if do_ours:
+                r = run_ours(a.ours, case_name, n, a.timeout)
+                ours_runs.append(r)
+                print(f"[{case_name} n={n} pair {p + 1}/{a.pairs}] ours {r['sphere_steps_per_s'] / 1e6:.3f} M",
+                      file=sys.stderr, flush=True)
+            if do_peer:
+                r = lg.run_peer(case, n, binary, a.keep, a.timeout)
+                peer_runs.append(r)
+                print(f"[{case_name} n={n} pair {p + 1}/{a.pairs}] peer {r['sphere_steps_per_s'] / 1e6:.3f} M "
+                      f"(loop {r['loop_s']:.2f} s, {r['steps']} steps, contacts/sphere "
+                      f"{r.get('contacts_per_sphere', float('nan')):.2f})", file=sys.stderr, flush=True)
+        om = median([r["sphere_steps_per_s"] for r in ours_runs])
+        pm = median([r["sphere_steps_per_s"] for r in peer_runs])
+        results.append({
+            "case": case_name, "threads": n,
+            "ours_median": om, "peer_median": pm,
+            "ratio": (om / pm) if (om and pm) else None,
+            "ours_contacts_per_sphere": median([r["contacts_per_sphere"] for r in ours_runs
+                                                if r.get("contacts_per_sphere") is not None]),
+            "peer_contacts_per_sphere": median([r["contacts_per_sphere"] for r in peer_runs
+                                                if r.get("contacts_per_sphere") is not None]),
+            "peer_settle_steps": case.settle_steps, "peer_timed_steps": case.timed_steps,
+            "ours_runs": ours_runs, "peer_runs": peer_runs,
+        })
+
+    hdr = f"{'case':<10} {'n':>2} {'ours M/s':>9} {'peer M/s':>9} {'ours/peer':>9} {'ours c/s':>8} {'peer c/s':>8}"
+    print(hdr)
+    print("-" * len(hdr))
+    for r in results:
+        print(f"{r['case']:<10} {r['threads']:>2} {fmt(r['ours_median'], 1e6):>9} {fmt(r['peer_median'], 1e6):>9} "
+              f"{fmt(r['ratio']):>9} {fmt(r['ours_contacts_per_sphere']):>8} {fmt(r['peer_contacts_per_sphere']):>8}")
+    print("(M/s = median million sphere-steps per second; n = threads (ours) / MPI ranks (peer); "
+          "c/s = contacts per sphere incl. walls after settling)")
+    if a.json:
+        a.json.write_text(json.dumps({
+            "generated": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "pairs": a.pairs, "ours": None if a.peer_only else a.ours,
+            "peer": "LIGGGHTS-PUBLIC 3.8.0 (Debian liggghts)" if do_peer else None,
+            "results": results,
+        }, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

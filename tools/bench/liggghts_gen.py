@@ -1,0 +1,369 @@
+#!/usr/bin/env python3
+"""LIGGGHTS peer for the canetwin benchmark: case definitions, initial-state
+generator, runner and log/dump analysis.  Python 3.11, standard library only.
+
+Sub-commands:
+  write CASE DIR    write the data file (box cases) and input script into DIR
+  run CASE          run LIGGGHTS once in a temporary directory and print one JSON line
+                    shaped like `canetwin bench --json` output (plus peer-only fields)
+
+The input scripts live next to this file in liggghts/ (in.box, in.clump).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import random
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+INPUT_DIR = HERE / "liggghts"
+
+# ---------------------------------------------------------------------------
+# Case definitions (the benchmark spec)
+# ---------------------------------------------------------------------------
+
+LATTICE_SPACING = 0.032  # m
+LATTICE_JITTER = 0.0009  # m, uniform in [-j, +j] on each coordinate
+D_MIN, D_MAX = 0.025, 0.030  # m, single-sphere diameters uniform in [D_MIN, D_MAX]
+DENSITY = 1000.0  # kg/m3
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    kind: str  # "box" (single spheres from a data file) or "clump" (multisphere)
+    lx: float
+    ly: float
+    lz: float
+    n_spheres: int  # spheres in the simulation (clumps: 3 per clump)
+    n_clumps: int = 0
+    settle_steps: int = 25_000
+    timed_steps: int = 50_000
+    ranks: tuple[int, ...] = (1, 2)
+    seed: int = 20240611
+
+    @property
+    def input_name(self) -> str:
+        return "in.box" if self.kind == "box" else "in.clump"
+
+
+CASES: dict[str, Case] = {
+    "box600": Case("box600", "box", 0.4, 0.3, 0.3, 600),
+    # Enlarged box keeping the bed height of box600.  Full 25k+50k steps take
+    # ~10 min per run at one rank, so the step counts are reduced by default.
+    "box20k": Case("box20k", "box", 2.309, 1.732, 0.3, 20_000,
+                   settle_steps=10_000, timed_steps=5_000),
+    # Multisphere is serial only in LIGGGHTS-PUBLIC.
+    "clump200": Case("clump200", "clump", 0.4, 0.3, 0.3, 600, n_clumps=200, ranks=(1,)),
+}
+
+
+def lattice_positions(case: Case, rng: random.Random) -> list[tuple[float, float, float]]:
+    """First N sites of the cubic lattice, i fastest, then j, then k, jittered."""
+    a = LATTICE_SPACING
+    nx = math.floor(case.lx / a)
+    ny = math.floor(case.ly / a)
+    nz = math.floor(case.lz / a)
+    if case.n_spheres > nx * ny * nz:
+        raise ValueError(f"{case.name}: {case.n_spheres} spheres do not fit the lattice")
+    out = []
+    for s in range(case.n_spheres):
+        i = s % nx
+        j = (s // nx) % ny
+        k = s // (nx * ny)
+        x = a / 2 + a * i + rng.uniform(-LATTICE_JITTER, LATTICE_JITTER)
+        y = a / 2 + a * j + rng.uniform(-LATTICE_JITTER, LATTICE_JITTER)
+        z = a / 2 + a * k + rng.uniform(-LATTICE_JITTER, LATTICE_JITTER)
+        out.append((x, y, z))
+    return out
+
+
+def write_box_data(case: Case, path: Path) -> None:
+    """LIGGGHTS data file, atom_style sphere: id type diameter density x y z."""
+    rng = random.Random(case.seed)
+    pos = lattice_positions(case, rng)
+    diams = [rng.uniform(D_MIN, D_MAX) for _ in pos]
+    lines = [
+        f"canetwin benchmark case {case.name}: {case.n_spheres} spheres on a "
+        f"{LATTICE_SPACING} m lattice, jitter {LATTICE_JITTER} m, seed {case.seed}",
+        "",
+        f"{case.n_spheres} atoms",
+        "1 atom types",
+        "",
+        f"0.0 {case.lx!r} xlo xhi",
+        f"0.0 {case.ly!r} ylo yhi",
+        f"0.0 {case.lz!r} zlo zhi",
+        "",
+        "Atoms",
+        "",
+    ]
+    for n, ((x, y, z), d) in enumerate(zip(pos, diams), start=1):
+        lines.append(f"{n} 1 {d:.10g} {DENSITY:g} {x:.10g} {y:.10g} {z:.10g}")
+    lines.append("")
+    lines.append("Velocities")
+    lines.append("")
+    for n in range(1, case.n_spheres + 1):
+        lines.append(f"{n} 0 0 0 0 0 0")
+    lines.append("")
+    path.write_text("\n".join(lines))
+
+
+def prepare(case: Case, workdir: Path) -> list[str]:
+    """Write everything LIGGGHTS needs into workdir; return the liggghts arguments."""
+    workdir.mkdir(parents=True, exist_ok=True)
+    shutil.copy(INPUT_DIR / case.input_name, workdir / case.input_name)
+    args = ["-in", case.input_name, "-echo", "none",
+            "-var", "lx", repr(case.lx), "-var", "ly", repr(case.ly), "-var", "lz", repr(case.lz),
+            "-var", "settle", str(case.settle_steps), "-var", "timed", str(case.timed_steps)]
+    if case.kind == "box":
+        write_box_data(case, workdir / f"{case.name}.data")
+        args += ["-var", "datafile", f"{case.name}.data"]
+    else:
+        args += ["-var", "nclumps", str(case.n_clumps)]
+    return args
+
+
+# ---------------------------------------------------------------------------
+# Running
+# ---------------------------------------------------------------------------
+
+LOOP_RE = re.compile(
+    r"Loop time of\s+([0-9.eE+-]+)\s+on\s+(\d+)\s+procs\s+for\s+(\d+)\s+steps\s+with\s+(\d+)\s+atoms")
+
+
+def find_liggghts() -> str:
+    for name in ("liggghts", "lmp_liggghts", "lmp_auto", "lmp"):
+        p = shutil.which(name)
+        if p:
+            return p
+    raise FileNotFoundError("LIGGGHTS binary not found (apt-get install -y liggghts)")
+
+
+def peer_command(binary: str, ranks: int, oversubscribe: bool = False) -> list[str]:
+    if ranks == 1:
+        return [binary]
+    cmd = ["mpirun", "--allow-run-as-root"]
+    if oversubscribe:
+        cmd.append("--oversubscribe")
+    return cmd + ["-np", str(ranks), binary]
+
+
+def parse_log(text: str) -> dict:
+    """Loop time of the timed phase (the run after the CANETWIN_TIMED_PHASE_BEGIN mark)."""
+    mark = text.rfind("CANETWIN_TIMED_PHASE_BEGIN")
+    if mark < 0:
+        raise RuntimeError("timed phase marker not found in LIGGGHTS output")
+    m = LOOP_RE.search(text, mark)
+    if not m:
+        raise RuntimeError("no 'Loop time' line after the timed phase marker")
+    loop, procs, steps, atoms = float(m.group(1)), int(m.group(2)), int(m.group(3)), int(m.group(4))
+    out = {"loop_s": loop, "procs": procs, "steps": steps, "atoms": atoms}
+    # settle-phase diagnostics: last thermo row of the settle run (step atoms ke cnavg zmax)
+    settle_part = text[:mark]
+    rows = re.findall(r"^\s*(\d+)\s+(\d+)\s+([0-9.eE+-]+)\s+([0-9.eE+-]+)\s+([0-9.eE+-]+)\s*$",
+                      settle_part, re.M)
+    if rows:
+        out["settle_contact_atom_avg"] = float(rows[-1][3])
+    return out
+
+
+def read_dump(path: Path) -> list[dict]:
+    lines = path.read_text().splitlines()
+    i = 0
+    atoms: list[dict] = []
+    while i < len(lines):
+        if lines[i].startswith("ITEM: ATOMS"):
+            cols = lines[i].split()[2:]
+            for ln in lines[i + 1:]:
+                if ln.startswith("ITEM:"):
+                    break
+                vals = ln.split()
+                atoms.append({c: float(v) for c, v in zip(cols, vals)})
+            break
+        i += 1
+    atoms.sort(key=lambda a: a["id"])
+    return atoms
+
+
+def analyse(case: Case, atoms: list[dict]) -> dict:
+    """Contacts and bed height from a dump.
+
+    contacts_per_sphere       = (2 * sphere-sphere contacts + wall contacts) / N
+    pp_contacts_per_sphere    = 2 * sphere-sphere contacts / N
+    wall_contacts_per_sphere  = wall contacts / N
+    A contact is a geometric overlap (centre distance < r_i + r_j; wall: distance < r).
+    For clumps the pairs inside one body are excluded (bodies are the consecutive id
+    triples written by fix insert/pack; this is checked).
+    """
+    n = len(atoms)
+    if n == 0:
+        return {}
+    body = None
+    bodies_ok = None
+    if case.kind == "clump":
+        bodies_ok = n % 3 == 0
+        if bodies_ok:
+            for b in range(n // 3):
+                a0, a1, a2 = atoms[3 * b:3 * b + 3]
+                if not (abs(_dist(a0, a1) - 0.0125) < 2e-4 and abs(_dist(a1, a2) - 0.0125) < 2e-4
+                        and abs(_dist(a0, a2) - 0.025) < 2e-4):
+                    bodies_ok = False
+                    break
+        body = [k // 3 for k in range(n)] if bodies_ok else None
+    cell = 2 * max(a["radius"] for a in atoms)
+    grid: dict[tuple[int, int, int], list[int]] = {}
+    for k, a in enumerate(atoms):
+        key = (int(a["x"] // cell), int(a["y"] // cell), int(a["z"] // cell))
+        grid.setdefault(key, []).append(k)
+    pairs = 0
+    intra_overlaps = 0
+    for (cx, cy, cz), members in grid.items():
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                for dz in (-1, 0, 1):
+                    other = grid.get((cx + dx, cy + dy, cz + dz))
+                    if not other:
+                        continue
+                    for i in members:
+                        ai = atoms[i]
+                        for j in other:
+                            if j <= i:
+                                continue
+                            aj = atoms[j]
+                            if _dist(ai, aj) < ai["radius"] + aj["radius"]:
+                                if body is not None and body[i] == body[j]:
+                                    intra_overlaps += 1
+                                else:
+                                    pairs += 1
+    walls = 0
+    for a in atoms:
+        r = a["radius"]
+        walls += (a["x"] < r) + (a["x"] > case.lx - r) + (a["y"] < r) + (a["y"] > case.ly - r) \
+            + (a["z"] < r) + (a["z"] > case.lz - r)
+    tops = sorted(a["z"] + a["radius"] for a in atoms)
+    speeds = [math.sqrt(a.get("vx", 0) ** 2 + a.get("vy", 0) ** 2 + a.get("vz", 0) ** 2) for a in atoms]
+    out = {
+        "contacts_per_sphere": (2 * pairs + walls) / n,
+        "pp_contacts_per_sphere": 2 * pairs / n,
+        "wall_contacts_per_sphere": walls / n,
+        "bed_top_max_m": tops[-1],
+        "bed_top_p95_m": tops[int(0.95 * (n - 1))],
+        "mean_z_m": sum(a["z"] for a in atoms) / n,
+        # height of a uniform bed with the same centroid height
+        "bed_height_2meanz_m": 2 * sum(a["z"] for a in atoms) / n,
+        "max_speed_m_s": max(speeds),
+    }
+    if case.kind == "clump":
+        out["clump_bodies_verified"] = bool(bodies_ok)
+    return out
+
+
+def _dist(a: dict, b: dict) -> float:
+    return math.sqrt((a["x"] - b["x"]) ** 2 + (a["y"] - b["y"]) ** 2 + (a["z"] - b["z"]) ** 2)
+
+
+def run_peer(case: Case, ranks: int, binary: str | None = None, keep: Path | None = None,
+             timeout: float | None = None, analyse_dumps: bool = True) -> dict:
+    """Run LIGGGHTS once; return a dict shaped like canetwin's bench JSON plus extras."""
+    binary = binary or find_liggghts()
+    if case.kind == "clump" and ranks != 1:
+        raise ValueError("LIGGGHTS-PUBLIC multisphere is serial only")
+    tmp = Path(tempfile.mkdtemp(prefix=f"liggghts_{case.name}_{ranks}_"))
+    try:
+        args = prepare(case, tmp)
+        oversub = False
+        while True:
+            cmd = peer_command(binary, ranks, oversub) + args
+            t0 = time.perf_counter()
+            proc = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True, timeout=timeout)
+            wall = time.perf_counter() - t0
+            if (proc.returncode != 0 and ranks > 1 and not oversub
+                    and "not enough slots" in (proc.stdout + proc.stderr).lower()):
+                oversub = True
+                continue
+            break
+        (tmp / "stdout.txt").write_text(proc.stdout)
+        (tmp / "stderr.txt").write_text(proc.stderr)
+        if proc.returncode != 0:
+            raise RuntimeError(f"LIGGGHTS failed (rc={proc.returncode}) in {tmp}:\n"
+                               + (proc.stdout[-2000:] + proc.stderr[-2000:]))
+        log = parse_log(proc.stdout)
+        if log["atoms"] != case.n_spheres:
+            raise RuntimeError(f"timed run has {log['atoms']} spheres, expected {case.n_spheres}")
+        if log["steps"] != case.timed_steps:
+            raise RuntimeError(f"timed run has {log['steps']} steps, expected {case.timed_steps}")
+        res = {
+            "case": case.name,
+            "threads": ranks,
+            "spheres": log["atoms"],
+            "steps": log["steps"],
+            "sphere_steps_per_s": log["atoms"] * log["steps"] / log["loop_s"],
+            "wall_s": wall,
+            "loop_s": log["loop_s"],
+            "settle_steps": case.settle_steps,
+            "command": " ".join(cmd),
+        }
+        if "settle_contact_atom_avg" in log:
+            res["settle_contact_atom_avg"] = log["settle_contact_atom_avg"]
+        if analyse_dumps:
+            for phase in ("settled", "final"):
+                f = tmp / f"{phase}.dump"
+                if f.exists():
+                    res[phase] = analyse(case, read_dump(f))
+            if "settled" in res:
+                res["contacts_per_sphere"] = res["settled"]["contacts_per_sphere"]
+        return res
+    finally:
+        if keep is not None:
+            keep.mkdir(parents=True, exist_ok=True)
+            dest = keep / tmp.name
+            shutil.copytree(tmp, dest, dirs_exist_ok=True)
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def case_with_steps(name: str, settle: int | None = None, timed: int | None = None) -> Case:
+    c = CASES[name]
+    if settle is not None:
+        c = replace(c, settle_steps=settle)
+    if timed is not None:
+        c = replace(c, timed_steps=timed)
+    return c
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    w = sub.add_parser("write", help="write data file + input for a case into a directory")
+    w.add_argument("case", choices=sorted(CASES))
+    w.add_argument("dir", type=Path)
+    r = sub.add_parser("run", help="run LIGGGHTS once and print a JSON line")
+    r.add_argument("case", choices=sorted(CASES))
+    r.add_argument("--ranks", type=int, default=1)
+    r.add_argument("--keep", type=Path, help="copy the run directory here")
+    r.add_argument("--liggghts", help="LIGGGHTS binary (default: found on PATH)")
+    for p in (w, r):
+        p.add_argument("--settle", type=int, help="settle-phase steps (default: case value)")
+        p.add_argument("--timed", type=int, help="timed-phase steps (default: case value)")
+    a = ap.parse_args(argv)
+    case = case_with_steps(a.case, a.settle, a.timed)
+    if a.cmd == "write":
+        args = prepare(case, a.dir)
+        print("liggghts " + " ".join(args))
+        return 0
+    print(json.dumps(run_peer(case, a.ranks, a.liggghts, a.keep)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
