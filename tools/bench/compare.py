@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -54,6 +55,27 @@ def run_ours(binary: str, case: str, threads: int, timeout: float | None) -> dic
             if "sphere_steps_per_s" in d:
                 return d
     raise RuntimeError(f"no JSON result line from {' '.join(cmd)}:\n{proc.stdout[-2000:]}")
+
+
+def busy_cores(interval: float = 1.0) -> float | None:
+    """CPU cores busy with other work, sampled from /proc/stat just before a run."""
+    def sample():
+        with open("/proc/stat") as f:
+            v = [int(x) for x in f.readline().split()[1:]]
+        idle = v[3] + (v[4] if len(v) > 4 else 0)
+        return sum(v[:8]), idle
+    try:
+        t0, i0 = sample()
+        time.sleep(interval)
+        t1, i1 = sample()
+    except OSError:
+        return None
+    dt = t1 - t0
+    return (os.cpu_count() or 1) * (1 - (i1 - i0) / dt) if dt > 0 else None
+
+
+def busy_note(busy: float | None) -> str:
+    return f" [WARNING: {busy:.2f} cores busy before the run]" if busy is not None and busy > 0.25 else ""
 
 
 def median(xs: list[float]) -> float | None:
@@ -111,16 +133,22 @@ def main(argv: list[str] | None = None) -> int:
         ours_runs, peer_runs = [], []
         for p in range(a.pairs):
             if do_ours:
+                busy = busy_cores()
+                note = busy_note(busy)
                 r = run_ours(a.ours, case_name, n, a.timeout)
+                r["busy_cores_before"] = busy
                 ours_runs.append(r)
-                print(f"[{case_name} n={n} pair {p + 1}/{a.pairs}] ours {r['sphere_steps_per_s'] / 1e6:.3f} M",
+                print(f"[{case_name} n={n} pair {p + 1}/{a.pairs}] ours {r['sphere_steps_per_s'] / 1e6:.3f} M{note}",
                       file=sys.stderr, flush=True)
             if do_peer:
+                busy = busy_cores()
+                note = busy_note(busy)
                 r = lg.run_peer(case, n, binary, a.keep, a.timeout)
+                r["busy_cores_before"] = busy
                 peer_runs.append(r)
                 print(f"[{case_name} n={n} pair {p + 1}/{a.pairs}] peer {r['sphere_steps_per_s'] / 1e6:.3f} M "
                       f"(loop {r['loop_s']:.2f} s, {r['steps']} steps, contacts/sphere "
-                      f"{r.get('contacts_per_sphere', float('nan')):.2f})", file=sys.stderr, flush=True)
+                      f"{r.get('contacts_per_sphere', float('nan')):.2f}){note}", file=sys.stderr, flush=True)
         om = median([r["sphere_steps_per_s"] for r in ours_runs])
         pm = median([r["sphere_steps_per_s"] for r in peer_runs])
         results.append({

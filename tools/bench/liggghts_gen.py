@@ -61,9 +61,10 @@ class Case:
 CASES: dict[str, Case] = {
     "box600": Case("box600", "box", 0.4, 0.3, 0.3, 600),
     # Enlarged box keeping the bed height of box600.  Full 25k+50k steps take
-    # ~10 min per run at one rank, so the step counts are reduced by default.
+    # ~4.5 min per run at one rank, so the timed phase is reduced to 10k steps by
+    # default (settling stays 25k: a shorter settle leaves the bed still moving).
     "box20k": Case("box20k", "box", 2.309, 1.732, 0.3, 20_000,
-                   settle_steps=10_000, timed_steps=5_000),
+                   settle_steps=25_000, timed_steps=10_000),
     # Multisphere is serial only in LIGGGHTS-PUBLIC.
     "clump200": Case("clump200", "clump", 0.4, 0.3, 0.3, 600, n_clumps=200, ranks=(1,)),
 }

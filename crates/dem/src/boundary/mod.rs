@@ -71,38 +71,93 @@ pub(crate) struct Pose {
     pub orientation: Quat,
 }
 
+/// A wall in the world frame for one step: analytic shapes transformed once, meshes queried in
+/// their own frame.
+#[derive(Clone, Copy, Debug)]
+pub(crate) enum Prepared<'a> {
+    Plane {
+        point: Vec3,
+        normal: Vec3,
+    },
+    Cylinder {
+        point: Vec3,
+        axis: Vec3,
+        radius: Real,
+        inside: bool,
+        extent: Option<[Real; 2]>,
+    },
+    Mesh {
+        mesh: &'a TriMesh,
+        pose: Pose,
+    },
+}
+
 impl Wall {
-    /// Contacts of a sphere (world centre `c`, radius `r`) with this wall, given its owner's pose.
-    pub(crate) fn sphere_contacts(
-        &self,
-        pose: &Pose,
-        c: &Vec3,
-        r: Real,
-        scratch: &mut Vec<(Real, u32, Vec3)>,
-        mesh_out: &mut Vec<MeshContact>,
-        out: &mut Vec<WallHit>,
-    ) {
-        let local = pose.orientation.inverse_transform_vector(&(c - pose.position));
+    /// The wall in the world frame at the owner's pose.
+    pub(crate) fn prepare(&self, pose: &Pose) -> Prepared<'_> {
         match &self.shape {
-            WallShape::Plane { point, normal } => {
-                let d = (local - point).dot(normal);
-                if d < r && d > -r {
-                    let n = pose.orientation.transform_vector(normal);
-                    out.push(WallHit {
-                        point: c - n * d,
-                        normal: n,
-                        overlap: r - d,
-                    });
-                }
-            }
+            WallShape::Plane { point, normal } => Prepared::Plane {
+                point: pose.position + pose.orientation.transform_vector(point),
+                normal: pose.orientation.transform_vector(normal),
+            },
             WallShape::Cylinder {
                 point,
                 axis,
                 radius,
                 inside,
                 extent,
+            } => Prepared::Cylinder {
+                point: pose.position + pose.orientation.transform_vector(point),
+                axis: pose.orientation.transform_vector(axis),
+                radius: *radius,
+                inside: *inside,
+                extent: *extent,
+            },
+            WallShape::Mesh(m) => Prepared::Mesh { mesh: m, pose: *pose },
+        }
+    }
+
+    /// Signed clearance of a sphere from this wall (m): negative when it overlaps; `INFINITY` when out
+    /// of reach. Used by particle factories to insert without overlap.
+    pub(crate) fn clearance(&self, pose: &Pose, c: &Vec3, r: Real) -> Real {
+        let mut scratch = Vec::new();
+        let mut mesh_out = Vec::new();
+        let mut out = Vec::new();
+        self.prepare(pose).sphere_contacts(c, r, &mut scratch, &mut mesh_out, &mut out);
+        out.iter().map(|h| -h.overlap).fold(Real::INFINITY, Real::min)
+    }
+}
+
+impl Prepared<'_> {
+    /// Contacts of a sphere (world centre `c`, radius `r`, m), appended to `out`.
+    #[inline]
+    pub(crate) fn sphere_contacts(
+        &self,
+        c: &Vec3,
+        r: Real,
+        scratch: &mut Vec<(Real, u32, Vec3)>,
+        mesh_out: &mut Vec<MeshContact>,
+        out: &mut Vec<WallHit>,
+    ) {
+        match self {
+            Prepared::Plane { point, normal } => {
+                let d = (c - point).dot(normal);
+                if d < r && d > -r {
+                    out.push(WallHit {
+                        point: c - normal * d,
+                        normal: *normal,
+                        overlap: r - d,
+                    });
+                }
+            }
+            Prepared::Cylinder {
+                point,
+                axis,
+                radius,
+                inside,
+                extent,
             } => {
-                let rel = local - point;
+                let rel = c - point;
                 let h = rel.dot(axis);
                 if let Some([a, b]) = extent
                     && (h < *a || h > *b)
@@ -115,9 +170,8 @@ impl Wall {
                     return;
                 }
                 let u = radial / rho;
-                let (d, n_local) = if *inside { (radius - rho, -u) } else { (rho - radius, u) };
+                let (d, n) = if *inside { (radius - rho, -u) } else { (rho - radius, u) };
                 if d < r && d > -r {
-                    let n = pose.orientation.transform_vector(&n_local);
                     out.push(WallHit {
                         point: c - n * d,
                         normal: n,
@@ -125,9 +179,10 @@ impl Wall {
                     });
                 }
             }
-            WallShape::Mesh(m) => {
+            Prepared::Mesh { mesh, pose } => {
+                let local = pose.orientation.inverse_transform_vector(&(c - pose.position));
                 mesh_out.clear();
-                m.sphere_contacts(&local, r, scratch, mesh_out);
+                mesh.sphere_contacts(&local, r, scratch, mesh_out);
                 for mc in mesh_out.iter() {
                     out.push(WallHit {
                         point: pose.position + pose.orientation.transform_vector(&mc.point),
@@ -137,15 +192,5 @@ impl Wall {
                 }
             }
         }
-    }
-
-    /// Signed clearance of a sphere from this wall (m): negative when it overlaps; `INFINITY` when out
-    /// of reach. Used by particle factories to insert without overlap.
-    pub(crate) fn clearance(&self, pose: &Pose, c: &Vec3, r: Real) -> Real {
-        let mut scratch = Vec::new();
-        let mut mesh_out = Vec::new();
-        let mut out = Vec::new();
-        self.sphere_contacts(pose, c, r, &mut scratch, &mut mesh_out, &mut out);
-        out.iter().map(|h| -h.overlap).fold(Real::INFINITY, Real::min)
     }
 }

@@ -7,9 +7,15 @@
 //! |F_t| ≤ μs |F_n|
 //! ```
 //!
-//! Coulomb cap semantics (LIGGGHTS `tangential_model_history`): the elastic part |S_t ξ| is compared
-//! with μs |F_n|; when it exceeds the limit, ξ is scaled back so that |S_t ξ| = μs |F_n| and the
-//! tangential force is that capped spring force alone, with no tangential damping while sliding.
+//! Coulomb cap semantics. LIGGGHTS (`tangential_model_history`) caps the spring: when |S_t ξ| exceeds
+//! μs |F_n|, ξ is scaled back so that |S_t ξ| = μs |F_n| and the force is that capped spring alone, no
+//! damping while sliding. We do exactly that, and in addition never let the total (spring + damping)
+//! exceed μs |F_n| below the spring cap, where LIGGGHTS adds the damping unchecked: with e = 0.5 that
+//! unchecked damping raises the friction impulse by ~17 % in Chung & Ooi test 6. The other variant
+//! the spec names (cap spring + damping and back-solve ξ = −(F_t + γ_t v_t)/S_t, as DEM-Engine and
+//! LAMMPS do) was tried and rejected: while S_t grows at the start of a contact the back-solved ξ
+//! makes a sliding contact stick for a while, halving the slip reduction in test 6.
+//!
 //! ξ integrates the tangential relative velocity of the contact point, and before each increment is
 //! projected onto the current tangent plane and rescaled to keep its length (a rotation of the
 //! history with the contact frame).
@@ -101,13 +107,16 @@ pub fn hertz_mindlin(
     let f_spring = xi * (-s_t);
     let f_limit = k.mu_s * fn_total.abs();
     let spring_sq = f_spring.norm_squared();
-    let (ft, sliding) = if spring_sq > f_limit * f_limit {
+    let lim_sq = f_limit * f_limit;
+    let (ft, sliding) = if spring_sq > lim_sq {
         let ratio = f_limit / spring_sq.sqrt();
         xi *= ratio;
         (f_spring * ratio, true)
     } else {
         let gamma_t = k.damping * (s_t * c.m_eff).sqrt();
-        (f_spring - vt * gamma_t, false)
+        let f = f_spring - vt * gamma_t;
+        let f_sq = f.norm_squared();
+        if f_sq > lim_sq { (f * (f_limit / f_sq.sqrt()), true) } else { (f, false) }
     };
     hist.xi = xi;
 
@@ -216,9 +225,14 @@ mod tests {
         assert!(out.sliding);
         let ft = (out.force - Vec3::z() * out.normal_force).norm();
         assert!((ft - 0.2 * out.normal_force.abs()).abs() < 1e-9 * ft);
-        // The history is consistent with the capped force.
+        // The spring is capped too: |S_t ξ| = μs |F_n|.
         let s_t = 8.0 * k.g_star * (0.01f64 * 1e-4).sqrt();
         assert!((h.xi.norm() * s_t - ft).abs() < 1e-9 * ft);
+        // Below the spring cap, spring + damping is capped as a whole.
+        let mut h = ContactHistory::default();
+        let out = hertz_mindlin(&input(Vec3::new(100.0, 0.0, 0.0)), &k, &ContactOptions::default(), &mut h, 1e-12);
+        let ft = (out.force - Vec3::z() * out.normal_force).norm();
+        assert!(ft <= 0.2 * out.normal_force.abs() * (1.0 + 1e-12));
     }
 
     #[test]

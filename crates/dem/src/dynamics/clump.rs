@@ -49,6 +49,8 @@ pub fn mass_properties_of_union(
     let ext = hi - lo;
     let h = ext.max() / resolution.max(4) as Real;
     let n = ext.map(|e| (e / h).ceil().max(1.0) as usize);
+    // Centre the grid on the bounding box so that symmetric unions are sampled symmetrically.
+    let lo = (lo + hi) * 0.5 - n.map(|k| k as Real) * (0.5 * h);
     let cell_v = h * h * h;
     let mut vol = 0.0;
     let mut first = Vec3::zeros();

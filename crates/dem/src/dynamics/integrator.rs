@@ -26,9 +26,19 @@ pub enum Integrator {
 /// World-frame angular velocity ω = R diag(1/I) Rᵀ L (rad/s) of a body with orientation `q`,
 /// inverse principal moments `inv_inertia` (1/(kg·m²)) and world angular momentum `l` (kg·m²/s).
 #[inline]
-pub fn omega_from_angular_momentum(q: &Quat, inv_inertia: &Vec3, l: &Vec3) -> Vec3 {
+pub fn omega_from_angular_momentum_full(q: &Quat, inv_inertia: &Vec3, l: &Vec3) -> Vec3 {
     let lb = q.inverse_transform_vector(l);
     q.transform_vector(&lb.component_mul(inv_inertia))
+}
+
+/// As [`omega_from_angular_momentum_full`], with the isotropic shortcut ω = L / I.
+#[inline]
+pub fn omega_from_angular_momentum(q: &Quat, inv_inertia: &Vec3, l: &Vec3) -> Vec3 {
+    if inv_inertia.x == inv_inertia.y && inv_inertia.y == inv_inertia.z {
+        l * inv_inertia.x
+    } else {
+        omega_from_angular_momentum_full(q, inv_inertia, l)
+    }
 }
 
 /// Advances the orientation over `dt` (s) at fixed angular momentum `l` with the implicit-midpoint
@@ -38,11 +48,19 @@ pub fn omega_from_angular_momentum(q: &Quat, inv_inertia: &Vec3, l: &Vec3) -> Ve
 pub(crate) fn rotate(q: &Quat, inv_inertia: &Vec3, l: &Vec3, dt: Real, isotropic: bool) -> Quat {
     if isotropic {
         let w = l * inv_inertia.x;
-        return Quat::from_scaled_axis(w * dt) * q;
+        return exp_map(&(w * dt)) * q;
     }
-    let w0 = omega_from_angular_momentum(q, inv_inertia, l);
-    let q_mid = Quat::from_scaled_axis(w0 * (0.5 * dt)) * q;
-    let w_mid = omega_from_angular_momentum(&q_mid, inv_inertia, l);
-    let q_new = Quat::from_scaled_axis(w_mid * dt) * q;
+    let w0 = omega_from_angular_momentum_full(q, inv_inertia, l);
+    let q_mid = exp_map(&(w0 * (0.5 * dt))) * q;
+    let w_mid = omega_from_angular_momentum_full(&q_mid, inv_inertia, l);
+    let q_new = exp_map(&(w_mid * dt)) * q;
     Quat::new_normalize(q_new.into_inner())
+}
+
+/// Rotation by the rotation vector `v` (rad): normalise(1, v/2), which equals the exact exponential
+/// to a relative angle error of |v|²/12 per step (≤ 1e-7 at the rotation rates and steps of DEM),
+/// without trigonometric calls.
+#[inline]
+fn exp_map(v: &Vec3) -> Quat {
+    Quat::new_normalize(nalgebra::Quaternion::new(1.0, 0.5 * v.x, 0.5 * v.y, 0.5 * v.z))
 }

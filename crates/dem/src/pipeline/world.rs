@@ -11,7 +11,7 @@
 
 use super::observer::{ContactKind, ContactReport, Observer, StepView};
 use super::par::{chunks, map_chunks, split_at_bounds};
-use crate::boundary::{KinematicBody, KinematicId, Pose, Wall, WallId};
+use crate::boundary::{KinematicBody, KinematicId, Pose, Prepared, Wall, WallId};
 use crate::contact::{ContactHistory, ContactInput, hertz_mindlin};
 use crate::dynamics::{ClumpTemplate, Integrator, omega_from_angular_momentum};
 use crate::factory::ParticleFactory;
@@ -176,6 +176,15 @@ struct WallContact {
     hist: ContactHistory,
 }
 
+#[inline]
+fn body_omega(b: &Body) -> Vec3 {
+    if b.isotropic {
+        b.l * b.inv_inertia.x
+    } else {
+        omega_from_angular_momentum(&b.q, &b.inv_inertia, &b.l)
+    }
+}
+
 /// A DEM simulation: materials, bodies, walls, kinematic bodies, factories and the step.
 pub struct DemWorld {
     /// Global parameters (time step, gravity, integrator, contact options).
@@ -198,7 +207,12 @@ pub struct DemWorld {
     wall_start: Vec<u32>,
     wall_contacts: Vec<WallContact>,
     kin_loads: Vec<(Vec3, Vec3)>,
+    /// Per sphere (CSR), the walls to test: fixed walls within r + skin at the last list build;
+    /// walls that move are always tested.
+    wall_cand_start: Vec<u32>,
+    wall_cand: Vec<u32>,
     skin: Real,
+    grain: usize,
     needs_rebuild: bool,
     stats: StepStats,
 }
@@ -225,7 +239,10 @@ impl DemWorld {
             wall_start: vec![0],
             wall_contacts: Vec::new(),
             kin_loads: Vec::new(),
+            wall_cand_start: vec![0],
+            wall_cand: Vec::new(),
             skin: 0.0,
+            grain: 2048,
             needs_rebuild: true,
             stats: StepStats::default(),
         }
@@ -244,6 +261,13 @@ impl DemWorld {
     /// Steps taken.
     pub fn steps(&self) -> u64 {
         self.steps
+    }
+
+    /// Sets the smallest number of bodies or spheres per parallel work item (default 2048; below
+    /// about that, one thread is faster than two at this engine's per-step synchronisation cost).
+    /// Results do not depend on it: it only decides how work is split.
+    pub fn set_parallel_grain(&mut self, grain: usize) {
+        self.grain = grain.max(1);
     }
 
     /// Counters of the last step.
@@ -337,6 +361,7 @@ impl DemWorld {
         let inv_inertia = t.principal_inertia.map(|i| 1.0 / i);
         let isotropic = t.len() == 1
             || ((t.principal_inertia.x - t.principal_inertia.z).abs() <= 1e-12 * t.principal_inertia.z);
+        let inv_inertia = if isotropic { Vec3::repeat(inv_inertia.sum() / 3.0) } else { inv_inertia };
         let w = spec.omega;
         let inertia_world = |v: &Vec3| q.transform_vector(&q.inverse_transform_vector(v).component_mul(&t.principal_inertia));
         let id = self.next_id;
@@ -495,7 +520,7 @@ impl DemWorld {
     /// sphere displacement since the last list build.
     fn phase_a(&mut self, dt: Real) -> Real {
         let verlet = self.params.integrator == Integrator::VelocityVerlet;
-        let ranges = chunks(self.bodies.len(), 512);
+        let ranges = chunks(self.bodies.len(), self.grain);
         let body_bounds: Vec<usize> = std::iter::once(0).chain(ranges.iter().map(|r| r.end)).collect();
         let sphere_bounds: Vec<usize> = body_bounds
             .iter()
@@ -515,11 +540,16 @@ impl DemWorld {
                     b.x += b.v * dt;
                     b.l += b.torque * (0.5 * dt);
                     b.q = crate::dynamics::rotate_body(&b.q, &b.inv_inertia, &b.l, dt, b.isotropic);
-                    b.w = omega_from_angular_momentum(&b.q, &b.inv_inertia, &b.l);
+                    b.w = body_omega(b);
                 }
                 let s0 = b.first as usize - base;
                 for (k, s) in kin[s0..s0 + b.count as usize].iter_mut().enumerate() {
-                    let arm = b.q.transform_vector(&offsets[b.first as usize + k]);
+                    let off = &offsets[b.first as usize + k];
+                    let arm = if b.count == 1 && off.x == 0.0 && off.y == 0.0 && off.z == 0.0 {
+                        Vec3::zeros()
+                    } else {
+                        b.q.transform_vector(off)
+                    };
                     s.arm = arm;
                     s.x = b.x + arm;
                     s.v = b.v + b.w.cross(&arm);
@@ -547,7 +577,7 @@ impl DemWorld {
         let body: Vec<u32> = self.kin.iter().map(|s| s.body).collect();
         let rmax = radius.iter().copied().fold(0.0, Real::max);
         let grid = CellGrid::new(&pos, 2.0 * rmax + self.skin);
-        let ranges = chunks(pos.len(), 1024);
+        let ranges = chunks(pos.len(), self.grain);
         let skin = self.skin;
         let blocks = map_chunks(&ranges, |r| grid.rows(r, &pos, &radius, &body, skin));
         let list = NeighborList::assemble(blocks, &pos, self.nlist.builds + 1);
@@ -555,12 +585,50 @@ impl DemWorld {
         self.nlist = list;
         self.pair_out = vec![PairOut::default(); self.nlist.len()];
         self.needs_rebuild = false;
+        // Wall candidates: a fixed wall can only come within reach of a sphere that moved skin/2.
+        let mut start = Vec::with_capacity(self.kin.len() + 1);
+        start.push(0u32);
+        let mut cand = Vec::new();
+        let fixed: Vec<bool> = self
+            .walls
+            .iter()
+            .map(|w| matches!(self.kinematic[w.body].motion, crate::boundary::Motion::Fixed))
+            .collect();
+        let prepared: Vec<Prepared<'_>> = self
+            .walls
+            .iter()
+            .map(|w| {
+                let k = &self.kinematic[w.body];
+                w.prepare(&Pose {
+                    position: k.position,
+                    orientation: k.orientation,
+                })
+            })
+            .collect();
+        let (mut scratch, mut mesh_out, mut hits) = (Vec::new(), Vec::new(), Vec::new());
+        for s in &self.kin {
+            for (wi, p) in prepared.iter().enumerate() {
+                let keep = if fixed[wi] {
+                    hits.clear();
+                    p.sphere_contacts(&s.x, s.r + self.skin, &mut scratch, &mut mesh_out, &mut hits);
+                    !hits.is_empty()
+                } else {
+                    true
+                };
+                if keep {
+                    cand.push(wi as u32);
+                }
+            }
+            start.push(cand.len() as u32);
+        }
+        self.wall_cand_start = start;
+        self.wall_cand = cand;
     }
 
     /// Phase B: contact forces of every listed pair, and wall contacts of every sphere.
     fn phase_b(&mut self, dt: Real) {
         let n = self.kin.len();
-        let ranges = chunks(n, 256);
+        let ranges = chunks(n, self.grain);
         let row_bounds: Vec<usize> = std::iter::once(0)
             .chain(ranges.iter().map(|r| self.nlist.row_start[r.end] as usize))
             .collect();
@@ -572,15 +640,21 @@ impl DemWorld {
         let opts = self.params.contact;
         let walls = &self.walls;
         let kinematic = &self.kinematic;
-        let poses: Vec<Pose> = self
-            .kinematic
+        let prepared: Vec<Prepared<'_>> = self
+            .walls
             .iter()
-            .map(|k| Pose {
-                position: k.position,
-                orientation: k.orientation,
+            .map(|w| {
+                let k = &self.kinematic[w.body];
+                w.prepare(&Pose {
+                    position: k.position,
+                    orientation: k.orientation,
+                })
             })
             .collect();
+        let prepared = &prepared;
         let old_start = &self.wall_start;
+        let cand_start = &self.wall_cand_start;
+        let cand = &self.wall_cand;
         let old_wc = &self.wall_contacts;
         let type_a = matches!(opts.rolling, RollingModel::ConstantTorque);
         let work = |((range, out), hist): ((std::ops::Range<usize>, &mut [PairOut]), &mut [ContactHistory])| {
@@ -643,9 +717,14 @@ impl DemWorld {
                 let before = wc.len();
                 let old = &old_wc[old_start[i] as usize..old_start[i + 1] as usize];
                 let mut used = [false; 16];
-                for (wi, wall) in walls.iter().enumerate() {
+                for &wi in &cand[cand_start[i] as usize..cand_start[i + 1] as usize] {
+                    let wi = wi as usize;
+                    let wall = &walls[wi];
                     hits.clear();
-                    wall.sphere_contacts(&poses[wall.body], &s.x, s.r, &mut scratch, &mut mesh_out, &mut hits);
+                    prepared[wi].sphere_contacts(&s.x, s.r, &mut scratch, &mut mesh_out, &mut hits);
+                    if hits.is_empty() {
+                        continue;
+                    }
                     for hit in &hits {
                         // Carry the history of the old contact with this wall whose normal is closest.
                         let mut best: Option<usize> = None;
@@ -740,7 +819,7 @@ impl DemWorld {
     fn phase_c(&mut self, dt: Real) {
         let verlet = self.params.integrator == Integrator::VelocityVerlet;
         let g = self.gravity();
-        let ranges = chunks(self.bodies.len(), 512);
+        let ranges = chunks(self.bodies.len(), self.grain);
         let bounds: Vec<usize> = std::iter::once(0).chain(ranges.iter().map(|r| r.end)).collect();
         let parts = split_at_bounds(&mut self.bodies, &bounds);
         let nl = &self.nlist;
@@ -776,7 +855,7 @@ impl DemWorld {
                     b.x += b.v * dt;
                     b.q = crate::dynamics::rotate_body(&b.q, &b.inv_inertia, &b.l, dt, b.isotropic);
                 }
-                b.w = omega_from_angular_momentum(&b.q, &b.inv_inertia, &b.l);
+                b.w = body_omega(b);
             }
         };
         if parts.len() <= 1 {
@@ -849,6 +928,7 @@ impl DemWorld {
         self.offsets = offsets;
         self.wall_start = wall_start;
         self.wall_contacts = wall_contacts;
+        self.needs_rebuild = true;
         removed
     }
 
