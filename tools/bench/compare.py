@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -74,8 +75,44 @@ def busy_cores(interval: float = 1.0) -> float | None:
     return (os.cpu_count() or 1) * (1 - (i1 - i0) / dt) if dt > 0 else None
 
 
-def busy_note(busy: float | None) -> str:
-    return f" [WARNING: {busy:.2f} cores busy before the run]" if busy is not None and busy > 0.25 else ""
+def _stat() -> tuple[float, float]:
+    """(busy, total) CPU seconds over all cores since boot, from /proc/stat."""
+    with open("/proc/stat") as f:
+        v = [int(x) for x in f.readline().split()[1:]]
+    hz = os.sysconf("SC_CLK_TCK")
+    idle = v[3] + (v[4] if len(v) > 4 else 0)
+    return (sum(v[:8]) - idle) / hz, sum(v[:8]) / hz
+
+
+def _children_cpu() -> float:
+    """CPU seconds used by this process and its (finished) children."""
+    tot = 0.0
+    for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN):
+        ru = resource.getrusage(who)
+        tot += ru.ru_utime + ru.ru_stime
+    return tot
+
+
+def watched(fn, *args):
+    """Run fn(*args); also return how many cores other processes kept busy meanwhile."""
+    try:
+        b0, _ = _stat()
+    except OSError:
+        return fn(*args), None
+    c0, t0 = _children_cpu(), time.perf_counter()
+    res = fn(*args)
+    b1, _ = _stat()
+    c1, t1 = _children_cpu(), time.perf_counter()
+    return res, max(0.0, ((b1 - b0) - (c1 - c0)) / (t1 - t0))
+
+
+def busy_note(before: float | None, during: float | None = None) -> str:
+    parts = []
+    if before is not None and before > 0.25:
+        parts.append(f"{before:.2f} cores busy before the run")
+    if during is not None and during > 0.25:
+        parts.append(f"{during:.2f} cores used by other processes during it")
+    return f" [WARNING: {'; '.join(parts)}]" if parts else ""
 
 
 def median(xs: list[float]) -> float | None:
@@ -134,17 +171,17 @@ def main(argv: list[str] | None = None) -> int:
         for p in range(a.pairs):
             if do_ours:
                 busy = busy_cores()
-                note = busy_note(busy)
-                r = run_ours(a.ours, case_name, n, a.timeout)
-                r["busy_cores_before"] = busy
+                r, other = watched(run_ours, a.ours, case_name, n, a.timeout)
+                note = busy_note(busy, other)
+                r["busy_cores_before"], r["other_cores_during"] = busy, other
                 ours_runs.append(r)
                 print(f"[{case_name} n={n} pair {p + 1}/{a.pairs}] ours {r['sphere_steps_per_s'] / 1e6:.3f} M{note}",
                       file=sys.stderr, flush=True)
             if do_peer:
                 busy = busy_cores()
-                note = busy_note(busy)
-                r = lg.run_peer(case, n, binary, a.keep, a.timeout)
-                r["busy_cores_before"] = busy
+                r, other = watched(lg.run_peer, case, n, binary, a.keep, a.timeout)
+                note = busy_note(busy, other)
+                r["busy_cores_before"], r["other_cores_during"] = busy, other
                 peer_runs.append(r)
                 print(f"[{case_name} n={n} pair {p + 1}/{a.pairs}] peer {r['sphere_steps_per_s'] / 1e6:.3f} M "
                       f"(loop {r['loop_s']:.2f} s, {r['steps']} steps, contacts/sphere "

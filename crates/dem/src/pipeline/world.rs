@@ -397,9 +397,9 @@ impl DemWorld {
                 body: self.bodies.len() as u32,
             });
             self.offsets.push(*o);
+            self.wall_start.push(*self.wall_start.last().unwrap());
         }
         self.bodies.push(b);
-        self.wall_start.push(*self.wall_start.last().unwrap());
         self.needs_rebuild = true;
         id
     }
