@@ -56,7 +56,10 @@ pub fn run(a: Args) -> Result<()> {
     }
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
     if !a.json {
-        println!("{:<9} {:>7} {:>7} {:>8} {:>14} {:>9} {:>8} {:>8}", "case", "threads", "spheres", "steps", "sphere-steps/s", "contacts", "wall_s", "rt");
+        println!(
+            "{:<9} {:>7} {:>7} {:>8} {:>14} {:>9} {:>8} {:>8}",
+            "case", "threads", "spheres", "steps", "sphere-steps/s", "contacts", "wall_s", "rt"
+        );
     }
     for case in cases {
         let (settle0, timed0) = case.default_steps();
@@ -104,7 +107,17 @@ pub fn run(a: Args) -> Result<()> {
                 })
             );
         } else {
-            println!("{:<9} {:>7} {:>7} {:>8} {:>14.3e} {:>9.2} {:>8.2} {:>8.3}", case.name(), threads, n, timed, ssps, cps, wall, rtf);
+            println!(
+                "{:<9} {:>7} {:>7} {:>8} {:>14.3e} {:>9.2} {:>8.2} {:>8.3}",
+                case.name(),
+                threads,
+                n,
+                timed,
+                ssps,
+                cps,
+                wall,
+                rtf
+            );
         }
     }
     Ok(())

@@ -56,20 +56,9 @@ impl BenchCase {
         };
         let mut mats = MaterialTable::new();
         let m = mats.add(Material::from_youngs(3.0e7, 0.344, 1000.0));
-        mats.set_pair(
-            m,
-            m,
-            PairParams {
-                restitution: 0.668,
-                static_friction: 0.352,
-                rolling_friction: 0.0,
-            },
-        );
+        mats.set_pair(m, m, PairParams { restitution: 0.668, static_friction: 0.352, rolling_friction: 0.0 });
         let mut params = SimParams::new(4e-5);
-        params.contact = ContactOptions {
-            rolling: RollingModel::None,
-            clamp_normal_force: false,
-        };
+        params.contact = ContactOptions { rolling: RollingModel::None, clamp_normal_force: false };
         // The peer's neighbour skin.
         params.skin_m = Some(0.0075);
         let mut w = DemWorld::new(params, mats);
@@ -86,7 +75,13 @@ impl BenchCase {
         }
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let jitter = 0.0009;
-        let jit = |rng: &mut ChaCha8Rng| Vec3::new(rng.random_range(-jitter..jitter), rng.random_range(-jitter..jitter), rng.random_range(-jitter..jitter));
+        let jit = |rng: &mut ChaCha8Rng| {
+            Vec3::new(
+                rng.random_range(-jitter..jitter),
+                rng.random_range(-jitter..jitter),
+                rng.random_range(-jitter..jitter),
+            )
+        };
         match self {
             BenchCase::Box600 | BenchCase::Box20k => {
                 let n = if self == BenchCase::Box600 { 600 } else { 20_000 };
@@ -95,7 +90,8 @@ impl BenchCase {
                     let (i, j, k) = (s % nx, (s / nx) % ny, s / (nx * ny));
                     let d: Real = rng.random_range(0.025..0.030);
                     let t = w.add_template(ClumpTemplate::sphere(0.5 * d, 1000.0));
-                    let p = Vec3::new(0.016 + 0.032 * i as Real, 0.016 + 0.032 * j as Real, 0.016 + 0.032 * k as Real) + jit(&mut rng);
+                    let p = Vec3::new(0.016 + 0.032 * i as Real, 0.016 + 0.032 * j as Real, 0.016 + 0.032 * k as Real)
+                        + jit(&mut rng);
                     w.add_body(&BodySpec {
                         template: t,
                         material: m,
@@ -111,7 +107,8 @@ impl BenchCase {
                 let (nx, ny) = (7usize, 9usize);
                 for s in 0..200 {
                     let (i, j, k) = (s % nx, (s / nx) % ny, s / (nx * ny));
-                    let p = Vec3::new(0.0275 + 0.055 * i as Real, 0.016 + 0.032 * j as Real, 0.016 + 0.032 * k as Real) + jit(&mut rng);
+                    let p = Vec3::new(0.0275 + 0.055 * i as Real, 0.016 + 0.032 * j as Real, 0.016 + 0.032 * k as Real)
+                        + jit(&mut rng);
                     w.add_body(&BodySpec {
                         template: t,
                         material: m,

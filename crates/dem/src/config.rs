@@ -52,34 +52,21 @@ pub struct Source {
 impl Source {
     /// Reads a file.
     pub fn read(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            path: path.display().to_string(),
-            source,
-        })?;
-        Ok(Self {
-            path: path.display().to_string(),
-            text,
-        })
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| ConfigError::Io { path: path.display().to_string(), source })?;
+        Ok(Self { path: path.display().to_string(), text })
     }
 
     /// Text with a name (for embedded defaults and tests).
     pub fn from_text(path: &str, text: &str) -> Self {
-        Self {
-            path: path.into(),
-            text: text.into(),
-        }
+        Self { path: path.into(), text: text.into() }
     }
 
     /// Deserialises the text.
     pub fn parse<T: DeserializeOwned>(&self) -> Result<T, ConfigError> {
         toml::from_str(&self.text).map_err(|e| {
             let (line, column) = e.span().map(|s| line_col(&self.text, s.start)).unwrap_or((1, 1));
-            ConfigError::Parse {
-                path: self.path.clone(),
-                line,
-                column,
-                message: e.message().trim().to_string(),
-            }
+            ConfigError::Parse { path: self.path.clone(), line, column, message: e.message().trim().to_string() }
         })
     }
 

@@ -21,11 +21,7 @@ pub struct Material {
 impl Material {
     /// Material from Young's modulus E (Pa), Poisson's ratio and density (kg/m³).
     pub fn from_youngs(youngs_modulus_pa: Real, poisson: Real, density_kg_m3: Real) -> Self {
-        Self {
-            youngs_modulus_pa,
-            poisson,
-            density_kg_m3,
-        }
+        Self { youngs_modulus_pa, poisson, density_kg_m3 }
     }
 
     /// Material from shear modulus G (Pa), Poisson's ratio and density (kg/m³): E = 2G(1+ν).
@@ -117,10 +113,7 @@ pub struct ContactOptions {
 
 impl Default for ContactOptions {
     fn default() -> Self {
-        Self {
-            rolling: RollingModel::ConstantTorque,
-            clamp_normal_force: false,
-        }
+        Self { rolling: RollingModel::ConstantTorque, clamp_normal_force: false }
     }
 }
 
@@ -245,11 +238,7 @@ impl MaterialTable {
 
     fn rebuild(&mut self) {
         let n = self.materials.len();
-        let frictionless = PairParams {
-            restitution: 1.0,
-            static_friction: 0.0,
-            rolling_friction: 0.0,
-        };
+        let frictionless = PairParams { restitution: 1.0, static_friction: 0.0, rolling_friction: 0.0 };
         self.constants = (0..n * n)
             .map(|k| {
                 let (i, j) = (k / n, k % n);
@@ -265,8 +254,7 @@ impl MaterialTable {
 
 /// Rayleigh time T_R = π R √(ρ/G) / (0.1631 ν + 0.8766) (s) of a sphere of radius R (m).
 pub fn rayleigh_time_s(radius_m: Real, m: &Material) -> Real {
-    crate::math::PI * radius_m * (m.density_kg_m3 / m.shear_modulus_pa()).sqrt()
-        / (0.1631 * m.poisson + 0.8766)
+    crate::math::PI * radius_m * (m.density_kg_m3 / m.shear_modulus_pa()).sqrt() / (0.1631 * m.poisson + 0.8766)
 }
 
 #[cfg(test)]
@@ -284,11 +272,7 @@ mod tests {
     #[test]
     fn beta_of_unit_restitution_is_zero() {
         let m = Material::from_youngs(1e9, 0.3, 1000.0);
-        let p = PairParams {
-            restitution: 1.0,
-            static_friction: 0.3,
-            rolling_friction: 0.0,
-        };
+        let p = PairParams { restitution: 1.0, static_friction: 0.3, rolling_friction: 0.0 };
         let c = PairConstants::new(&m, &m, &p);
         assert_eq!(c.damping, 0.0);
         // Equal materials: E* = E / (2(1−ν²)), G* = G / (2(2−ν)).

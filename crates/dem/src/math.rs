@@ -25,10 +25,7 @@ pub struct Aabb {
 impl Aabb {
     /// Box from two corners (m).
     pub fn new(min: Vec3, max: Vec3) -> Self {
-        Self {
-            min: [min.x, min.y, min.z],
-            max: [max.x, max.y, max.z],
-        }
+        Self { min: [min.x, min.y, min.z], max: [max.x, max.y, max.z] }
     }
 
     /// Lower corner as a vector (m).

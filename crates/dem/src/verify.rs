@@ -110,7 +110,9 @@ impl ImpactConfig {
         }
         match (c.material.youngs_modulus_pa, c.material.shear_modulus_pa) {
             (Some(_), Some(_)) => {
-                return Err(src.invalid("material.shear_modulus_pa", "give youngs_modulus_pa or shear_modulus_pa, not both"));
+                return Err(
+                    src.invalid("material.shear_modulus_pa", "give youngs_modulus_pa or shear_modulus_pa, not both")
+                );
             }
             (None, None) => return Err(src.invalid("material", "needs youngs_modulus_pa or shear_modulus_pa")),
             _ => {}
@@ -351,16 +353,16 @@ pub fn run_impact(c: &ImpactConfig) -> ImpactResult {
 }
 
 /// Convenience: an impact config in code.
-pub fn impact_config(kind: ImpactKind, radius_m: Real, speed_mps: Real, angle_deg: Real, material: Material, contact: ImpactContact) -> ImpactConfig {
+pub fn impact_config(
+    kind: ImpactKind,
+    radius_m: Real,
+    speed_mps: Real,
+    angle_deg: Real,
+    material: Material,
+    contact: ImpactContact,
+) -> ImpactConfig {
     ImpactConfig {
-        impact: ImpactSetup {
-            kind,
-            radius_m,
-            speed_mps,
-            angle_deg,
-            spin_radps: 0.0,
-            time_step_s: 0.0,
-        },
+        impact: ImpactSetup { kind, radius_m, speed_mps, angle_deg, spin_radps: 0.0, time_step_s: 0.0 },
         material: MaterialSpec {
             youngs_modulus_pa: Some(material.youngs_modulus_pa),
             shear_modulus_pa: None,

@@ -16,10 +16,18 @@ fn rest_on(floor: WallShape, clump: bool, x: f64, y: f64) -> (Vec3, f64, usize) 
     let (mats, m) = table();
     let mut w = DemWorld::new(SimParams::new(2e-5), mats);
     let f = w.add_fixed_wall("floor", floor, m);
-    let tpl = if clump { ClumpTemplate::row(3, 0.0275, 0.05, 244.67, 64) } else { ClumpTemplate::sphere(0.0125, 244.67) };
+    let tpl =
+        if clump { ClumpTemplate::row(3, 0.0275, 0.05, 244.67, 64) } else { ClumpTemplate::sphere(0.0125, 244.67) };
     let r = tpl.radii[0];
     let t = w.add_template(tpl);
-    w.add_body(&BodySpec { template: t, material: m, position: Vec3::new(x, y, r + 0.001), orientation: Quat::identity(), velocity: Vec3::zeros(), omega: Vec3::zeros() });
+    w.add_body(&BodySpec {
+        template: t,
+        material: m,
+        position: Vec3::new(x, y, r + 0.001),
+        orientation: Quat::identity(),
+        velocity: Vec3::zeros(),
+        omega: Vec3::zeros(),
+    });
     for _ in 0..40_000 {
         w.step();
     }
@@ -39,7 +47,10 @@ fn sphere_and_clump_on_a_fine_mesh_feel_the_same_force_as_on_a_plane() {
             let (lp, zp, np) = rest_on(plane(), clump, x, y);
             let (lm, zm, nm) = rest_on(WallShape::Mesh(mesh.clone()), clump, x, y);
             assert_eq!(np, nm, "contact count differs (clump {clump}, at {x},{y})");
-            assert!((lm - lp).norm() <= 1e-6 * lp.norm(), "load on mesh {lm} vs plane {lp} (clump {clump}, at {x},{y})");
+            assert!(
+                (lm - lp).norm() <= 1e-6 * lp.norm(),
+                "load on mesh {lm} vs plane {lp} (clump {clump}, at {x},{y})"
+            );
             assert!((zm - zp).abs() < 1e-9, "height {zm} vs {zp}");
         }
     }
@@ -61,8 +72,22 @@ fn stl_meshes_read_from_ascii_and_binary() {
     // Binary, through stl_io's writer.
     let b = dir.join("plate_bin.stl");
     let tris = [
-        stl_io::Triangle { normal: stl_io::Normal::new([0.0, 0.0, 1.0]), vertices: [stl_io::Vertex::new([0.0, 0.0, 0.0]), stl_io::Vertex::new([100.0, 0.0, 0.0]), stl_io::Vertex::new([100.0, 100.0, 0.0])] },
-        stl_io::Triangle { normal: stl_io::Normal::new([0.0, 0.0, 1.0]), vertices: [stl_io::Vertex::new([0.0, 0.0, 0.0]), stl_io::Vertex::new([100.0, 100.0, 0.0]), stl_io::Vertex::new([0.0, 100.0, 0.0])] },
+        stl_io::Triangle {
+            normal: stl_io::Normal::new([0.0, 0.0, 1.0]),
+            vertices: [
+                stl_io::Vertex::new([0.0, 0.0, 0.0]),
+                stl_io::Vertex::new([100.0, 0.0, 0.0]),
+                stl_io::Vertex::new([100.0, 100.0, 0.0]),
+            ],
+        },
+        stl_io::Triangle {
+            normal: stl_io::Normal::new([0.0, 0.0, 1.0]),
+            vertices: [
+                stl_io::Vertex::new([0.0, 0.0, 0.0]),
+                stl_io::Vertex::new([100.0, 100.0, 0.0]),
+                stl_io::Vertex::new([0.0, 100.0, 0.0]),
+            ],
+        },
     ];
     let mut f = std::fs::File::create(&b).unwrap();
     stl_io::write_stl(&mut f, tris.iter()).unwrap();
@@ -91,13 +116,31 @@ fn externally_driven_plate_receives_the_load() {
     p.gravity_mps2 = [0.0, 0.0, -9.81];
     let mut w = DemWorld::new(p, mats);
     let k = w.add_kinematic(KinematicBody::new("lift", Motion::External));
-    w.add_wall(Wall { name: "plate".into(), shape: WallShape::Plane { point: Vec3::zeros(), normal: Vec3::z() }, material: m, body: k });
+    w.add_wall(Wall {
+        name: "plate".into(),
+        shape: WallShape::Plane { point: Vec3::zeros(), normal: Vec3::z() },
+        material: m,
+        body: k,
+    });
     let t = w.add_template(ClumpTemplate::sphere(0.0125, 244.67));
-    w.add_body(&BodySpec { template: t, material: m, position: Vec3::new(0.1, 0.0, 0.0126), orientation: Quat::identity(), velocity: Vec3::zeros(), omega: Vec3::zeros() });
+    w.add_body(&BodySpec {
+        template: t,
+        material: m,
+        position: Vec3::new(0.1, 0.0, 0.0126),
+        orientation: Quat::identity(),
+        velocity: Vec3::zeros(),
+        omega: Vec3::zeros(),
+    });
     let v = 0.05;
     for _ in 0..50_000 {
         let t_next = w.time() + w.params.time_step_s;
-        w.set_kinematic_state(k, Vec3::new(0.0, 0.0, v * t_next), Quat::identity(), Vec3::new(0.0, 0.0, v), Vec3::zeros());
+        w.set_kinematic_state(
+            k,
+            Vec3::new(0.0, 0.0, v * t_next),
+            Quat::identity(),
+            Vec3::new(0.0, 0.0, v),
+            Vec3::zeros(),
+        );
         w.step();
     }
     let (f, tq) = w.kinematic_load(k);
@@ -160,7 +203,8 @@ fn factory_inserts_at_rate_without_overlap_and_removal_takes_what_leaves() {
             for a in 0..s.len() {
                 for b in a + 1..s.len() {
                     if s[a].2 != s[b].2 && s[b].2 >= first_new {
-                        worst_overlap_at_insertion = worst_overlap_at_insertion.max(s[a].1 + s[b].1 - (s[a].0 - s[b].0).norm());
+                        worst_overlap_at_insertion =
+                            worst_overlap_at_insertion.max(s[a].1 + s[b].1 - (s[a].0 - s[b].0).norm());
                     }
                 }
             }

@@ -28,12 +28,7 @@ fn rel(a: f64, b: f64) -> f64 {
 }
 
 fn contact(e: f64, mu: f64) -> ImpactContact {
-    ImpactContact {
-        restitution: e,
-        static_friction: mu,
-        rolling_friction: 0.0,
-        clamp_normal_force: false,
-    }
+    ImpactContact { restitution: e, static_friction: mu, rolling_friction: 0.0, clamp_normal_force: false }
 }
 
 /// (config, t_c µs, F_max kN, δ_max µm) from spec/physics.md.
@@ -49,7 +44,11 @@ fn tests_1_and_2_match_hertz_within_one_percent() {
     for (name, tc, fmax, dmax) in TESTS_1_2 {
         let r = run_impact(&load(name));
         assert!(rel(r.contact_time_s * 1e6, tc) < 0.01, "{name}: t_c {} µs vs {tc}", r.contact_time_s * 1e6);
-        assert!(rel(r.max_normal_force_n * 1e-3, fmax) < 0.01, "{name}: F_max {} kN vs {fmax}", r.max_normal_force_n * 1e-3);
+        assert!(
+            rel(r.max_normal_force_n * 1e-3, fmax) < 0.01,
+            "{name}: F_max {} kN vs {fmax}",
+            r.max_normal_force_n * 1e-3
+        );
         assert!(rel(r.max_overlap_m * 1e6, dmax) < 0.01, "{name}: δ_max {} µm vs {dmax}", r.max_overlap_m * 1e6);
         assert!(rel(r.restitution_normal, 1.0) < 0.01, "{name}: e = {}", r.restitution_normal);
     }
@@ -83,7 +82,11 @@ fn test_3_clamped_normal_force_gives_the_published_higher_restitution() {
         c.contact.clamp_normal_force = true;
         let r = run_impact(&c);
         // The published values have 3 digits: ±0.003 absolute.
-        assert!((r.restitution_normal - e_out).abs() < 0.003, "clamped: e {e_in} → {} (expected {e_out})", r.restitution_normal);
+        assert!(
+            (r.restitution_normal - e_out).abs() < 0.003,
+            "clamped: e {e_in} → {} (expected {e_out})",
+            r.restitution_normal
+        );
     }
 }
 
@@ -104,7 +107,11 @@ fn test_4_oblique_impact_slides_above_32_5_degrees_and_dips_below_five_sevenths(
         if angle >= 40.0 {
             let (et_x, w_x) = sliding_expectation(mu, e, angle, 3.9, 0.0025);
             assert!((et - et_x).abs() < 0.01, "{angle}°: e_t {et} vs {et_x}");
-            assert!(rel(r.rebound_angular_velocity_radps, w_x) < 0.01, "{angle}°: ω' {} vs {w_x}", r.rebound_angular_velocity_radps);
+            assert!(
+                rel(r.rebound_angular_velocity_radps, w_x) < 0.01,
+                "{angle}°: ω' {} vs {w_x}",
+                r.rebound_angular_velocity_radps
+            );
         }
         if angle <= 15.0 {
             small_angle_min = small_angle_min.min(et);
@@ -124,9 +131,9 @@ fn test_4_oblique_impact_slides_above_32_5_degrees_and_dips_below_five_sevenths(
 fn test_5_gross_sliding_recoil_follows_psi2_equals_psi1_minus_7() {
     let steel = Material::from_youngs(2.08e11, 0.3, 7850.0);
     let (mu, vn, r) = (0.3, 5.0, 1e-5);
-    for vt in [12.0, 20.0, 35.0, 50.0, 70.0] {
-        let speed = (vn * vn + vt * vt as f64).sqrt();
-        let angle = (vt / vn as f64).atan().to_degrees();
+    for vt in [12.0_f64, 20.0, 35.0, 50.0, 70.0] {
+        let speed = (vn * vn + vt * vt).sqrt();
+        let angle = (vt / vn).atan().to_degrees();
         let res = run_impact(&impact_config(ImpactKind::SpherePlane, r, speed, angle, steel.clone(), contact(1.0, mu)));
         let psi1 = vt / (mu * vn);
         assert!(psi1 > 7.0);

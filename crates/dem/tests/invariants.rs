@@ -15,7 +15,14 @@ fn one_material(e: f64, mu: f64, mu_r: f64) -> (MaterialTable, u16) {
 
 fn sphere_at(w: &mut DemWorld, mat: u16, r: f64, p: Vec3, v: Vec3) {
     let t = w.add_template(ClumpTemplate::sphere(r, 1000.0));
-    w.add_body(&BodySpec { template: t, material: mat, position: p, orientation: Quat::identity(), velocity: v, omega: Vec3::zeros() });
+    w.add_body(&BodySpec {
+        template: t,
+        material: mat,
+        position: p,
+        orientation: Quat::identity(),
+        velocity: v,
+        omega: Vec3::zeros(),
+    });
 }
 
 /// A sphere bouncing on a plane under gravity with e = 1 and no friction keeps its total energy.
@@ -118,7 +125,11 @@ fn clump_inertia_of_three_overlapping_spheres_matches_reference() {
     // Midpoint grid error ~ (h/L)²: at 96 cells, well under 0.5 %.
     assert!((mp.mass_kg / m_ref - 1.0).abs() < 2e-3, "mass {} vs {m_ref}", mp.mass_kg);
     assert!((mp.inertia_kg_m2[(0, 0)] / i_axial - 1.0).abs() < 5e-3, "axial {} vs {i_axial}", mp.inertia_kg_m2[(0, 0)]);
-    assert!((mp.inertia_kg_m2[(1, 1)] / i_trans - 1.0).abs() < 5e-3, "transverse {} vs {i_trans}", mp.inertia_kg_m2[(1, 1)]);
+    assert!(
+        (mp.inertia_kg_m2[(1, 1)] / i_trans - 1.0).abs() < 5e-3,
+        "transverse {} vs {i_trans}",
+        mp.inertia_kg_m2[(1, 1)]
+    );
     let t = ClumpTemplate::row(3, d, 0.05, 244.67, 96);
     assert!((t.principal_inertia.x / i_axial - 1.0).abs() < 5e-3);
     assert!((t.principal_inertia.z / i_trans - 1.0).abs() < 5e-3);
@@ -161,7 +172,12 @@ fn resting_bed_weighs_on_the_floor() {
     let (mats, m) = one_material(0.3, 0.5, 0.0);
     let mut w = DemWorld::new(SimParams::new(2e-5), mats);
     let floor = w.add_fixed_wall("floor", WallShape::Plane { point: Vec3::zeros(), normal: Vec3::z() }, m);
-    for (p, n) in [(Vec3::zeros(), Vec3::x()), (Vec3::new(0.1, 0.0, 0.0), -Vec3::x()), (Vec3::zeros(), Vec3::y()), (Vec3::new(0.0, 0.1, 0.0), -Vec3::y())] {
+    for (p, n) in [
+        (Vec3::zeros(), Vec3::x()),
+        (Vec3::new(0.1, 0.0, 0.0), -Vec3::x()),
+        (Vec3::zeros(), Vec3::y()),
+        (Vec3::new(0.0, 0.1, 0.0), -Vec3::y()),
+    ] {
         w.add_fixed_wall("side", WallShape::Plane { point: p, normal: n }, m);
     }
     let mut total = 0.0;

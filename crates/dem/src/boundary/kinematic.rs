@@ -102,10 +102,10 @@ impl KinematicBody {
     /// Checks the motion's parameters; the error says which is wrong.
     pub fn validate(&self) -> Result<(), String> {
         match &self.motion {
-            Motion::Rotation { axis, omega_radps, .. } => {
-                if Vec3::from(*axis).norm() == 0.0 || !omega_radps.is_finite() {
-                    return Err(format!("kinematic body `{}`: rotation axis must be non-zero", self.name));
-                }
+            Motion::Rotation { axis, omega_radps, .. }
+                if Vec3::from(*axis).norm() == 0.0 || !omega_radps.is_finite() =>
+            {
+                return Err(format!("kinematic body `{}`: rotation axis must be non-zero", self.name));
             }
             Motion::Path { points_m, speed_mps, .. } => {
                 if points_m.len() < 2 || !speed_mps.is_finite() {
@@ -116,10 +116,8 @@ impl KinematicBody {
                     return Err(format!("kinematic body `{}`: path has zero length", self.name));
                 }
             }
-            Motion::Vibration { frequency_hz, .. } => {
-                if !(frequency_hz.is_finite() && *frequency_hz >= 0.0) {
-                    return Err(format!("kinematic body `{}`: frequency_hz must be >= 0", self.name));
-                }
+            Motion::Vibration { frequency_hz, .. } if !(frequency_hz.is_finite() && *frequency_hz >= 0.0) => {
+                return Err(format!("kinematic body `{}`: frequency_hz must be >= 0", self.name));
             }
             _ => {}
         }
@@ -146,11 +144,7 @@ impl KinematicBody {
                 self.velocity = if moving { v } else { Vec3::zeros() };
                 self.omega = Vec3::zeros();
             }
-            Motion::Rotation {
-                axis_point_m,
-                axis,
-                omega_radps,
-            } => {
+            Motion::Rotation { axis_point_m, axis, omega_radps } => {
                 let a = Vec3::from(*axis).normalize();
                 let c = Vec3::from(*axis_point_m);
                 let rot = Quat::from_scaled_axis(a * (omega_radps * tau));
@@ -159,20 +153,15 @@ impl KinematicBody {
                 self.omega = if moving { a * *omega_radps } else { Vec3::zeros() };
                 self.velocity = self.omega.cross(&(self.position - c));
             }
-            Motion::Path {
-                points_m,
-                speed_mps,
-                closed,
-                orient,
-            } => {
+            Motion::Path { points_m, speed_mps, closed, orient } => {
                 let pts: Vec<Vec3> = points_m.iter().map(|p| Vec3::from(*p)).collect();
                 let (p, dir, at_end) = path_point(&pts, *closed, speed_mps * tau);
                 self.position = self.initial_position + (p - pts[0]);
                 let first_dir = (pts[1] - pts[0]).normalize();
                 self.orientation = if *orient {
-                    Quat::rotation_between(&first_dir, &dir)
-                        .unwrap_or_else(|| Quat::from_axis_angle(&nalgebra::Unit::new_normalize(perpendicular(&first_dir)), PI))
-                        * self.initial_orientation
+                    Quat::rotation_between(&first_dir, &dir).unwrap_or_else(|| {
+                        Quat::from_axis_angle(&nalgebra::Unit::new_normalize(perpendicular(&first_dir)), PI)
+                    }) * self.initial_orientation
                 } else {
                     self.initial_orientation
                 };
@@ -180,11 +169,7 @@ impl KinematicBody {
                 // Turning happens at the polyline's vertices; between them the angular velocity is zero.
                 self.omega = Vec3::zeros();
             }
-            Motion::Vibration {
-                amplitude_m,
-                frequency_hz,
-                phase_rad,
-            } => {
+            Motion::Vibration { amplitude_m, frequency_hz, phase_rad } => {
                 let a = Vec3::from(*amplitude_m);
                 let w = 2.0 * PI * frequency_hz;
                 let arg = w * tau + phase_rad;
@@ -238,11 +223,7 @@ mod tests {
     fn rotation_moves_reference_point_on_a_circle() {
         let mut k = KinematicBody::with_pose(
             "arm",
-            Motion::Rotation {
-                axis_point_m: [0.0, 0.0, 0.0],
-                axis: [0.0, 0.0, 1.0],
-                omega_radps: PI,
-            },
+            Motion::Rotation { axis_point_m: [0.0, 0.0, 0.0], axis: [0.0, 0.0, 1.0], omega_radps: PI },
             Vec3::new(1.0, 0.0, 0.0),
             Quat::identity(),
         );

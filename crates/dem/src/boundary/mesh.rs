@@ -77,40 +77,23 @@ impl TriMesh {
             return None;
         }
         let grid = TriGrid::build(&vertices, &triangles);
-        Some(Self {
-            vertices,
-            triangles,
-            grid,
-        })
+        Some(Self { vertices, triangles, grid })
     }
 
     /// Reads a binary or ASCII STL file, scaling coordinates by `scale` (e.g. 0.001 for millimetres).
     pub fn from_stl(path: &Path, scale: Real) -> Result<Self, MeshError> {
         let name = path.display().to_string();
-        let mut f = std::fs::File::open(path).map_err(|e| MeshError::Read {
-            path: name.clone(),
-            message: e.to_string(),
-        })?;
-        let mesh = stl_io::read_stl(&mut f).map_err(|e| MeshError::Read {
-            path: name.clone(),
-            message: e.to_string(),
-        })?;
-        let vertices: Vec<Vec3> = mesh
-            .vertices
-            .iter()
-            .map(|v| Vec3::new(v[0] as Real, v[1] as Real, v[2] as Real) * scale)
-            .collect();
+        let mut f =
+            std::fs::File::open(path).map_err(|e| MeshError::Read { path: name.clone(), message: e.to_string() })?;
+        let mesh =
+            stl_io::read_stl(&mut f).map_err(|e| MeshError::Read { path: name.clone(), message: e.to_string() })?;
+        let vertices: Vec<Vec3> =
+            mesh.vertices.iter().map(|v| Vec3::new(v[0] as Real, v[1] as Real, v[2] as Real) * scale).collect();
         if vertices.iter().any(|v| !v.iter().all(|x| x.is_finite())) {
-            return Err(MeshError::Read {
-                path: name,
-                message: "non-finite vertex coordinate".into(),
-            });
+            return Err(MeshError::Read { path: name, message: "non-finite vertex coordinate".into() });
         }
-        let tris = mesh
-            .faces
-            .iter()
-            .map(|f| [f.vertices[0] as u32, f.vertices[1] as u32, f.vertices[2] as u32])
-            .collect();
+        let tris =
+            mesh.faces.iter().map(|f| [f.vertices[0] as u32, f.vertices[1] as u32, f.vertices[2] as u32]).collect();
         Self::new(vertices, tris).ok_or(MeshError::Empty(name))
     }
 
@@ -187,11 +170,7 @@ impl TriMesh {
             };
             let shadowed = out[first..].iter().any(|a| (p - a.point).dot(&a.normal) <= tol);
             if !shadowed {
-                out.push(MeshContact {
-                    point: p,
-                    normal,
-                    overlap: r - d,
-                });
+                out.push(MeshContact { point: p, normal, overlap: r - d });
             }
         }
     }
@@ -264,13 +243,7 @@ impl TriGrid {
                 }
             }
         }
-        Self {
-            origin,
-            cell,
-            dims,
-            starts: counts,
-            items,
-        }
+        Self { origin, cell, dims, starts: counts, items }
     }
 }
 

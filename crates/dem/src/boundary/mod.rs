@@ -75,21 +75,9 @@ pub(crate) struct Pose {
 /// their own frame.
 #[derive(Clone, Copy, Debug)]
 pub(crate) enum Prepared<'a> {
-    Plane {
-        point: Vec3,
-        normal: Vec3,
-    },
-    Cylinder {
-        point: Vec3,
-        axis: Vec3,
-        radius: Real,
-        inside: bool,
-        extent: Option<[Real; 2]>,
-    },
-    Mesh {
-        mesh: &'a TriMesh,
-        pose: Pose,
-    },
+    Plane { point: Vec3, normal: Vec3 },
+    Cylinder { point: Vec3, axis: Vec3, radius: Real, inside: bool, extent: Option<[Real; 2]> },
+    Mesh { mesh: &'a TriMesh, pose: Pose },
 }
 
 impl Wall {
@@ -100,13 +88,7 @@ impl Wall {
                 point: pose.position + pose.orientation.transform_vector(point),
                 normal: pose.orientation.transform_vector(normal),
             },
-            WallShape::Cylinder {
-                point,
-                axis,
-                radius,
-                inside,
-                extent,
-            } => Prepared::Cylinder {
+            WallShape::Cylinder { point, axis, radius, inside, extent } => Prepared::Cylinder {
                 point: pose.position + pose.orientation.transform_vector(point),
                 axis: pose.orientation.transform_vector(axis),
                 radius: *radius,
@@ -143,20 +125,10 @@ impl Prepared<'_> {
             Prepared::Plane { point, normal } => {
                 let d = (c - point).dot(normal);
                 if d < r && d > -r {
-                    out.push(WallHit {
-                        point: c - normal * d,
-                        normal: *normal,
-                        overlap: r - d,
-                    });
+                    out.push(WallHit { point: c - normal * d, normal: *normal, overlap: r - d });
                 }
             }
-            Prepared::Cylinder {
-                point,
-                axis,
-                radius,
-                inside,
-                extent,
-            } => {
+            Prepared::Cylinder { point, axis, radius, inside, extent } => {
                 let rel = c - point;
                 let h = rel.dot(axis);
                 if let Some([a, b]) = extent
@@ -172,11 +144,7 @@ impl Prepared<'_> {
                 let u = radial / rho;
                 let (d, n) = if *inside { (radius - rho, -u) } else { (rho - radius, u) };
                 if d < r && d > -r {
-                    out.push(WallHit {
-                        point: c - n * d,
-                        normal: n,
-                        overlap: r - d,
-                    });
+                    out.push(WallHit { point: c - n * d, normal: n, overlap: r - d });
                 }
             }
             Prepared::Mesh { mesh, pose } => {

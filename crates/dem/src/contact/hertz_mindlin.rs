@@ -183,15 +183,7 @@ mod tests {
 
     fn consts(e: Real, mu: Real) -> PairConstants {
         let m = Material::from_youngs(1e8, 0.3, 1000.0);
-        PairConstants::new(
-            &m,
-            &m,
-            &PairParams {
-                restitution: e,
-                static_friction: mu,
-                rolling_friction: 0.0,
-            },
-        )
+        PairConstants::new(&m, &m, &PairParams { restitution: e, static_friction: mu, rolling_friction: 0.0 })
     }
 
     fn input(v_rel: Vec3) -> ContactInput {
@@ -238,10 +230,7 @@ mod tests {
     #[test]
     fn history_is_rotated_onto_the_new_tangent_plane() {
         let k = consts(1.0, 10.0);
-        let mut h = ContactHistory {
-            xi: Vec3::new(1e-6, 0.0, 0.0),
-            roll: Vec3::zeros(),
-        };
+        let mut h = ContactHistory { xi: Vec3::new(1e-6, 0.0, 0.0), roll: Vec3::zeros() };
         let mut c = input(Vec3::zeros());
         c.normal = Vec3::new(1.0, 0.0, 1.0).normalize();
         hertz_mindlin(&c, &k, &ContactOptions::default(), &mut h, 1e-6);

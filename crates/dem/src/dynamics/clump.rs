@@ -76,12 +76,7 @@ pub fn mass_properties_of_union(
     let s = second / vol - com * com.transpose() + Mat3::identity() * (h * h / 12.0);
     let inertia_unit = Mat3::identity() * s.trace() - s;
     let mass = vol * density_kg_m3;
-    MassProperties {
-        volume_m3: vol,
-        mass_kg: mass,
-        centre_m: com,
-        inertia_kg_m2: inertia_unit * mass,
-    }
+    MassProperties { volume_m3: vol, mass_kg: mass, centre_m: com, inertia_kg_m2: inertia_unit * mass }
 }
 
 /// A rigid clump template in its principal body frame: sphere offsets from the centre of mass along
@@ -148,10 +143,7 @@ impl ClumpTemplate {
         let rot = nalgebra::Rotation3::from_matrix_unchecked(axes);
         let to_design = Quat::from_rotation_matrix(&rot);
         let principal = Vec3::new(eig.eigenvalues[idx[0]], eig.eigenvalues[idx[1]], eig.eigenvalues[idx[2]]);
-        let offsets = centres
-            .iter()
-            .map(|c| to_design.inverse_transform_vector(&(c - mp.centre_m)))
-            .collect();
+        let offsets = centres.iter().map(|c| to_design.inverse_transform_vector(&(c - mp.centre_m))).collect();
         Self {
             offsets,
             radii: radii.to_vec(),
@@ -174,11 +166,7 @@ impl ClumpTemplate {
 
     /// Radius of the sphere that bounds the clump about its centre of mass (m).
     pub fn bounding_radius(&self) -> Real {
-        self.offsets
-            .iter()
-            .zip(&self.radii)
-            .map(|(o, r)| o.norm() + r)
-            .fold(0.0, Real::max)
+        self.offsets.iter().zip(&self.radii).map(|(o, r)| o.norm() + r).fold(0.0, Real::max)
     }
 
     /// Smallest sphere radius (m).

@@ -88,17 +88,19 @@ impl CellGrid {
             sorted[fill[c as usize] as usize] = i as u32;
             fill[c as usize] += 1;
         }
-        Self {
-            dims,
-            cell_start,
-            sorted,
-            cell_of,
-        }
+        Self { dims, cell_start, sorted, cell_of }
     }
 
     /// Rows of the half-list for spheres in `range`: partners j > i of another body within
     /// r_i + r_j + skin, ascending.
-    pub(crate) fn rows(&self, range: Range<usize>, pos: &[Vec3], radius: &[Real], body: &[u32], skin: Real) -> RowBlock {
+    pub(crate) fn rows(
+        &self,
+        range: Range<usize>,
+        pos: &[Vec3],
+        radius: &[Real],
+        body: &[u32],
+        skin: Real,
+    ) -> RowBlock {
         let mut counts = Vec::with_capacity(range.len());
         let mut cols = Vec::with_capacity(range.len() * 8);
         let [dx, dy, dz] = self.dims;
@@ -170,15 +172,7 @@ impl NeighborList {
             trans[fill[j as usize] as usize] = k as u32;
             fill[j as usize] += 1;
         }
-        Self {
-            row_start,
-            cols,
-            rows,
-            trans_start,
-            trans,
-            ref_pos: pos.to_vec(),
-            builds,
-        }
+        Self { row_start, cols, rows, trans_start, trans, ref_pos: pos.to_vec(), builds }
     }
 
     /// Number of pairs.

@@ -178,11 +178,7 @@ struct WallContact {
 
 #[inline]
 fn body_omega(b: &Body) -> Vec3 {
-    if b.isotropic {
-        b.l * b.inv_inertia.x
-    } else {
-        omega_from_angular_momentum(&b.q, &b.inv_inertia, &b.l)
-    }
+    if b.isotropic { b.l * b.inv_inertia.x } else { omega_from_angular_momentum(&b.q, &b.inv_inertia, &b.l) }
 }
 
 /// A DEM simulation: materials, bodies, walls, kinematic bodies, factories and the step.
@@ -305,12 +301,7 @@ impl DemWorld {
     /// Adds a fixed wall, creating a fixed kinematic body to own it.
     pub fn add_fixed_wall(&mut self, name: &str, shape: crate::boundary::WallShape, material: MaterialId) -> WallId {
         let k = self.add_kinematic(KinematicBody::new(name, crate::boundary::Motion::Fixed));
-        self.add_wall(Wall {
-            name: name.to_string(),
-            shape,
-            material,
-            body: k,
-        })
+        self.add_wall(Wall { name: name.to_string(), shape, material, body: k })
     }
 
     /// Adds a particle factory; it inserts bodies at the end of each step.
@@ -340,7 +331,14 @@ impl DemWorld {
 
     /// Sets the pose and velocities of an externally driven kinematic body for the next step:
     /// position of the reference point (m), orientation, velocity (m/s), angular velocity (rad/s).
-    pub fn set_kinematic_state(&mut self, id: KinematicId, position: Vec3, orientation: Quat, velocity: Vec3, omega: Vec3) {
+    pub fn set_kinematic_state(
+        &mut self,
+        id: KinematicId,
+        position: Vec3,
+        orientation: Quat,
+        velocity: Vec3,
+        omega: Vec3,
+    ) {
         let k = &mut self.kinematic[id];
         k.position = position;
         k.orientation = orientation;
@@ -359,11 +357,12 @@ impl DemWorld {
         let t = self.templates[spec.template].clone();
         let q = spec.orientation * t.to_design;
         let inv_inertia = t.principal_inertia.map(|i| 1.0 / i);
-        let isotropic = t.len() == 1
-            || ((t.principal_inertia.x - t.principal_inertia.z).abs() <= 1e-12 * t.principal_inertia.z);
+        let isotropic =
+            t.len() == 1 || ((t.principal_inertia.x - t.principal_inertia.z).abs() <= 1e-12 * t.principal_inertia.z);
         let inv_inertia = if isotropic { Vec3::repeat(inv_inertia.sum() / 3.0) } else { inv_inertia };
         let w = spec.omega;
-        let inertia_world = |v: &Vec3| q.transform_vector(&q.inverse_transform_vector(v).component_mul(&t.principal_inertia));
+        let inertia_world =
+            |v: &Vec3| q.transform_vector(&q.inverse_transform_vector(v).component_mul(&t.principal_inertia));
         let id = self.next_id;
         self.next_id += 1;
         let first = self.kin.len() as u32;
@@ -599,10 +598,7 @@ impl DemWorld {
             .iter()
             .map(|w| {
                 let k = &self.kinematic[w.body];
-                w.prepare(&Pose {
-                    position: k.position,
-                    orientation: k.orientation,
-                })
+                w.prepare(&Pose { position: k.position, orientation: k.orientation })
             })
             .collect();
         let (mut scratch, mut mesh_out, mut hits) = (Vec::new(), Vec::new(), Vec::new());
@@ -629,9 +625,8 @@ impl DemWorld {
     fn phase_b(&mut self, dt: Real) {
         let n = self.kin.len();
         let ranges = chunks(n, self.grain);
-        let row_bounds: Vec<usize> = std::iter::once(0)
-            .chain(ranges.iter().map(|r| self.nlist.row_start[r.end] as usize))
-            .collect();
+        let row_bounds: Vec<usize> =
+            std::iter::once(0).chain(ranges.iter().map(|r| self.nlist.row_start[r.end] as usize)).collect();
         let out_parts = split_at_bounds(&mut self.pair_out, &row_bounds);
         let hist_parts = split_at_bounds(&mut self.pair_hist, &row_bounds);
         let kin = &self.kin;
@@ -645,10 +640,7 @@ impl DemWorld {
             .iter()
             .map(|w| {
                 let k = &self.kinematic[w.body];
-                w.prepare(&Pose {
-                    position: k.position,
-                    orientation: k.orientation,
-                })
+                w.prepare(&Pose { position: k.position, orientation: k.orientation })
             })
             .collect();
         let prepared = &prepared;
@@ -965,10 +957,7 @@ impl DemWorld {
         }
         for w in &self.walls {
             let k = &self.kinematic[w.body];
-            let pose = Pose {
-                position: k.position,
-                orientation: k.orientation,
-            };
+            let pose = Pose { position: k.position, orientation: k.orientation };
             m = m.min(w.clearance(&pose, c, r));
         }
         m

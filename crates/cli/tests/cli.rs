@@ -1,0 +1,115 @@
+//! The `canetwin` binary end to end: outputs, JSON keys, and clear errors with non-zero exits.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_canetwin"))
+}
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("canetwin-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn impact_writes_summary_and_history() {
+    let out = tmp("impact");
+    let o = bin()
+        .args(["impact", "--config"])
+        .arg(root().join("config/impact/test2_aluminium.toml"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    for k in [
+        "contact_time_s",
+        "max_overlap_m",
+        "max_normal_force_n",
+        "restitution_normal",
+        "tangential_restitution",
+        "rebound_angular_velocity_radps",
+        "rebound_angle_deg",
+    ] {
+        assert!(s.get(k).is_some(), "missing {k}");
+    }
+    // spec/physics.md test 2, Al alloy: t_c 731.7 µs.
+    let tc = s["contact_time_s"].as_f64().unwrap();
+    assert!((tc * 1e6 / 731.7 - 1.0).abs() < 0.01, "{tc}");
+    let h = std::fs::read_to_string(out.join("history.csv")).unwrap();
+    assert!(h.starts_with("time_s,overlap_m,normal_force_n,tangential_force_n\n"));
+    assert!(h.lines().count() > 100);
+    // No temporary files are left behind.
+    assert!(std::fs::read_dir(&out).unwrap().all(|e| !e.unwrap().file_name().to_string_lossy().ends_with(".tmp")));
+}
+
+fn run_bad(cfg: &str) -> (i32, String) {
+    let d = tmp("bad");
+    let p = d.join("bad.toml");
+    std::fs::write(&p, cfg).unwrap();
+    let o = bin().args(["impact", "--config"]).arg(&p).arg("--out").arg(d.join("out")).output().unwrap();
+    (o.status.code().unwrap_or(-1), String::from_utf8_lossy(&o.stderr).into_owned())
+}
+
+const GOOD: &str = "[impact]\nkind = \"sphere_plane\"\nradius_m = 0.01\nspeed_mps = 1.0\n[material]\nyoungs_modulus_pa = 1e9\npoisson = 0.3\ndensity_kg_m3 = 1000.0\n[contact]\nrestitution = 0.5\n";
+
+#[test]
+fn bad_configs_fail_with_file_line_and_key() {
+    let (code, err) = run_bad(&GOOD.replace("speed_mps = 1.0", "speed_mps = 1.0\nspeeed = 2.0"));
+    assert_ne!(code, 0);
+    assert!(err.contains("bad.toml:5:") && err.contains("speeed"), "{err}");
+    let (code, err) = run_bad(&GOOD.replace("radius_m = 0.01", "radius_m = -0.01"));
+    assert_ne!(code, 0);
+    assert!(err.contains("bad.toml:3:") && err.contains("impact.radius_m"), "{err}");
+    let (code, err) = run_bad(&GOOD.replace("restitution = 0.5", "restitution = 1.5"));
+    assert_ne!(code, 0);
+    assert!(err.contains("bad.toml:10:") && err.contains("contact.restitution"), "{err}");
+    let (code, err) = run_bad(&GOOD.replace("kind = \"sphere_plane\"", "kind = \"sphere_cube\""));
+    assert_ne!(code, 0);
+    assert!(err.contains("bad.toml:2:") && err.contains("sphere_cube"), "{err}");
+    let (code, err) = run_bad("[impact\n");
+    assert_ne!(code, 0);
+    assert!(err.contains("bad.toml:1:"), "{err}");
+    let o = bin().args(["impact", "--config", "/nonexistent/x.toml", "--out", "/tmp/x"]).output().unwrap();
+    assert_ne!(o.status.code(), Some(0));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent/x.toml"));
+    for e in ["panicked", "RUST_BACKTRACE"] {
+        assert!(!err.contains(e));
+    }
+}
+
+#[test]
+fn bench_json_has_the_spec_fields() {
+    let o = bin().args(["bench", "--case", "box600", "--threads", "1", "--settle", "0", "--steps", "200", "--json"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let line = String::from_utf8(o.stdout).unwrap();
+    let v: serde_json::Value = serde_json::from_str(line.trim()).unwrap();
+    for k in [
+        "case",
+        "threads",
+        "spheres",
+        "steps",
+        "sphere_steps_per_s",
+        "contacts_per_sphere",
+        "wall_s",
+        "real_time_factor",
+        "peak_rss_bytes",
+    ] {
+        assert!(v.get(k).is_some(), "missing {k}");
+    }
+    assert_eq!(v["spheres"], 600);
+    assert_eq!(v["steps"], 200);
+    let o = bin().args(["bench", "--case", "box601"]).output().unwrap();
+    assert_ne!(o.status.code(), Some(0));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("unknown case `box601`"));
+    let o = bin().args(["bench", "--threads", "0"]).output().unwrap();
+    assert_ne!(o.status.code(), Some(0));
+}
