@@ -29,7 +29,8 @@ fn impact_writes_summary_and_history() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     for k in [
         "contact_time_s",
         "max_overlap_m",
@@ -88,7 +89,10 @@ fn bad_configs_fail_with_file_line_and_key() {
 
 #[test]
 fn bench_json_has_the_spec_fields() {
-    let o = bin().args(["bench", "--case", "box600", "--threads", "1", "--settle", "0", "--steps", "200", "--json"]).output().unwrap();
+    let o = bin()
+        .args(["bench", "--case", "box600", "--threads", "1", "--settle", "0", "--steps", "200", "--json"])
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let line = String::from_utf8(o.stdout).unwrap();
     let v: serde_json::Value = serde_json::from_str(line.trim()).unwrap();

@@ -30,6 +30,7 @@ pub mod contact;
 pub mod dynamics;
 pub mod factory;
 pub mod geometry;
+pub mod io;
 pub mod material;
 pub mod math;
 pub mod pipeline;

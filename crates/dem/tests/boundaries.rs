@@ -231,3 +231,115 @@ fn factory_inserts_at_rate_without_overlap_and_removal_takes_what_leaves() {
     assert_eq!(w2.state_hash(), w.state_hash());
     assert_ne!(w3.state_hash(), w.state_hash());
 }
+
+/// A sphere set on a turntable (a plane rotating about z) is dragged by friction until its contact
+/// point moves with the table: the contact must use the wall's velocity ω × r at the contact point
+/// (a wall velocity taken at the table's reference point, zero here, would never drag it).
+#[test]
+fn rotating_wall_drags_a_sphere_by_its_surface_velocity() {
+    let (mats, m) = table();
+    let mut w = DemWorld::new(SimParams::new(2e-5), mats);
+    let k = w.add_kinematic(KinematicBody::new(
+        "turntable",
+        Motion::Rotation { axis_point_m: [0.0, 0.0, 0.0], axis: [0.0, 0.0, 1.0], omega_radps: 2.0 },
+    ));
+    w.add_wall(Wall {
+        name: "table".into(),
+        shape: WallShape::Plane { point: Vec3::zeros(), normal: Vec3::z() },
+        material: m,
+        body: k,
+    });
+    let t = w.add_template(ClumpTemplate::sphere(0.0125, 244.67));
+    w.add_body(&BodySpec {
+        template: t,
+        material: m,
+        position: Vec3::new(0.2, 0.0, 0.0125),
+        orientation: Quat::identity(),
+        velocity: Vec3::zeros(),
+        omega: Vec3::zeros(),
+    });
+    for _ in 0..20_000 {
+        w.step();
+    }
+    let s = w.body_state_at(0);
+    let contact = s.position - Vec3::new(0.0, 0.0, 0.0125);
+    let v_sphere = s.velocity + s.omega.cross(&(contact - s.position));
+    let v_table = Vec3::new(0.0, 0.0, 2.0).cross(&contact);
+    assert!(s.velocity.norm() > 0.05, "not dragged: {}", s.velocity);
+    assert!((v_sphere - v_table).norm() < 1e-3 * v_table.norm() + 1e-4, "slip {}", (v_sphere - v_table).norm());
+}
+
+/// A sphere rests inside a horizontal cylinder (inside wall) at its bottom, and on top of another
+/// (outside wall): the walls carry its weight.
+#[test]
+fn cylinders_hold_spheres_inside_and_outside() {
+    for inside in [true, false] {
+        let (mats, m) = table();
+        let mut w = DemWorld::new(SimParams::new(2e-5), mats);
+        let c = w.add_fixed_wall(
+            "drum",
+            WallShape::Cylinder {
+                point: Vec3::zeros(),
+                axis: Vec3::x(),
+                radius: 0.1,
+                inside,
+                extent: Some([-0.2, 0.2]),
+            },
+            m,
+        );
+        let t = w.add_template(ClumpTemplate::sphere(0.0125, 244.67));
+        let z = if inside { -0.1 + 0.0126 } else { 0.1 + 0.0126 };
+        w.add_body(&BodySpec {
+            template: t,
+            material: m,
+            position: Vec3::new(0.0, 0.0, z),
+            orientation: Quat::identity(),
+            velocity: Vec3::zeros(),
+            omega: Vec3::zeros(),
+        });
+        for _ in 0..30_000 {
+            w.step();
+        }
+        let (f, _) = w.kinematic_load(w.walls()[c].body);
+        let weight = w.body_state_at(0).mass * 9.81;
+        assert!((-f.z / weight - 1.0).abs() < 1e-3, "inside {inside}: {f} vs {weight}");
+        assert!(w.body_state_at(0).position.y.abs() < 1e-9);
+    }
+}
+
+/// Type C (epsd) rolling resistance: once the rolling spring is at its cap μr R* F_n, a sphere on a
+/// plane decelerates as under type A: a = −(5/7) μr g.
+#[test]
+fn epsd_rolling_resistance_at_its_cap_decelerates_like_type_a() {
+    let mu_r = 0.05;
+    let mut mats = MaterialTable::new();
+    let m = mats.add(Material::from_youngs(1e8, 0.3, 1000.0));
+    mats.set_pair(m, m, PairParams { restitution: 0.5, static_friction: 0.8, rolling_friction: mu_r });
+    let mut p = SimParams::new(2e-6);
+    p.contact.rolling = RollingModel::Epsd { damping_ratio: 0.3 };
+    let mut w = DemWorld::new(p, mats);
+    w.add_fixed_wall("floor", WallShape::Plane { point: Vec3::zeros(), normal: Vec3::z() }, m);
+    let t = w.add_template(ClumpTemplate::sphere(0.01, 1000.0));
+    w.add_body(&BodySpec {
+        template: t,
+        material: m,
+        position: Vec3::new(0.0, 0.0, 0.00999),
+        orientation: Quat::identity(),
+        velocity: Vec3::zeros(),
+        omega: Vec3::zeros(),
+    });
+    for _ in 0..20_000 {
+        w.step();
+    }
+    w.set_body_velocity(0, Vec3::new(0.5, 0.0, 0.0), Vec3::new(0.0, 50.0, 0.0));
+    for _ in 0..5_000 {
+        w.step();
+    }
+    let (t0, v0) = (w.time(), w.body_state_at(0).velocity.x);
+    for _ in 0..50_000 {
+        w.step();
+    }
+    let a = (w.body_state_at(0).velocity.x - v0) / (w.time() - t0);
+    let expect = -5.0 / 7.0 * mu_r * 9.81;
+    assert!((a / expect - 1.0).abs() < 0.02, "a = {a}, expected {expect}");
+}

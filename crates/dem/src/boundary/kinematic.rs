@@ -250,3 +250,39 @@ mod tests {
         assert!((k.orientation.transform_vector(&Vec3::x()) - Vec3::y()).norm() < 1e-12);
     }
 }
+
+#[cfg(test)]
+mod motion_tests {
+    use super::*;
+
+    #[test]
+    fn translation_and_vibration_follow_their_formulas() {
+        let mut k = KinematicBody::new("t", Motion::Translation { velocity_mps: [1.0, 2.0, 0.0] });
+        k.start_time_s = 1.0;
+        k.update(0.5);
+        assert_eq!(k.position, Vec3::zeros());
+        assert_eq!(k.velocity, Vec3::zeros());
+        k.update(3.0);
+        assert!((k.position - Vec3::new(2.0, 4.0, 0.0)).norm() < 1e-12);
+        let mut v = KinematicBody::new(
+            "v",
+            Motion::Vibration { amplitude_m: [0.0, 0.0, 0.002], frequency_hz: 50.0, phase_rad: 0.0 },
+        );
+        v.update(0.005); // quarter period
+        assert!((v.position.z - 0.002).abs() < 1e-12);
+        assert!(v.velocity.z.abs() < 1e-9);
+        v.update(0.0);
+        assert!((v.velocity.z - 0.002 * 2.0 * PI * 50.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn invalid_motions_are_rejected() {
+        let k = KinematicBody::new("r", Motion::Rotation { axis_point_m: [0.0; 3], axis: [0.0; 3], omega_radps: 1.0 });
+        assert!(k.validate().is_err());
+        let k = KinematicBody::new(
+            "p",
+            Motion::Path { points_m: vec![[0.0; 3]], speed_mps: 1.0, closed: false, orient: false },
+        );
+        assert!(k.validate().is_err());
+    }
+}

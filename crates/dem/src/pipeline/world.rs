@@ -380,7 +380,8 @@ impl DemWorld {
             template: spec.template as u32,
             first,
             count: t.len() as u32,
-            force: Vec3::zeros(),
+            // Until its first contact evaluation a new body feels gravity alone.
+            force: Vec3::from(self.params.gravity_mps2) * t.mass_kg,
             torque: Vec3::zeros(),
         };
         for (o, &r) in t.offsets.iter().zip(&t.radii) {
@@ -497,6 +498,17 @@ impl DemWorld {
             let rmax = self.kin.iter().map(|s| s.r).fold(0.0, Real::max);
             self.skin = self.params.skin_m.unwrap_or(0.5 * rmax);
         }
+        if self.steps == 0 && self.params.integrator == Integrator::VelocityVerlet {
+            // Velocity Verlet needs the forces at t0 for its first half kick (LIGGGHTS's setup()):
+            // evaluate them once without advancing anything (dt = 0 leaves the histories unchanged).
+            for k in &mut self.kinematic {
+                k.update(self.time);
+            }
+            self.phase_a(0.0);
+            self.rebuild();
+            self.phase_b(0.0);
+            self.phase_c(0.0, false);
+        }
         for k in &mut self.kinematic {
             k.update(t_new);
         }
@@ -506,7 +518,7 @@ impl DemWorld {
             self.rebuild();
         }
         self.phase_b(dt);
-        self.phase_c(dt);
+        self.phase_c(dt, true);
         self.accumulate_kinematic_loads();
         self.time = t_new;
         self.steps += 1;
@@ -808,7 +820,7 @@ impl DemWorld {
 
     /// Phase C: per-body force and torque sums in a fixed order, then the second half of the
     /// integration.
-    fn phase_c(&mut self, dt: Real) {
+    fn phase_c(&mut self, dt: Real, integrate: bool) {
         let verlet = self.params.integrator == Integrator::VelocityVerlet;
         let g = self.gravity();
         let ranges = chunks(self.bodies.len(), self.grain);
@@ -838,6 +850,9 @@ impl DemWorld {
                 }
                 b.force = f + g * b.mass;
                 b.torque = t;
+                if !integrate {
+                    continue;
+                }
                 if verlet {
                     b.v += b.force * (0.5 * dt * b.inv_mass);
                     b.l += b.torque * (0.5 * dt);

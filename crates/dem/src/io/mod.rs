@@ -1,0 +1,3 @@
+//! Output of particle states for visualisation.
+
+pub mod vtk;
