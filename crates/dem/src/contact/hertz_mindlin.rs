@@ -70,6 +70,18 @@ pub struct ContactOutput {
     pub sliding: bool,
 }
 
+/// Rotates a history vector onto the tangent plane of normal `n`, keeping its length.
+#[inline]
+fn onto_tangent_plane(v: Vec3, n: &Vec3) -> Vec3 {
+    let len0_sq = v.norm_squared();
+    if len0_sq == 0.0 {
+        return v;
+    }
+    let p = v - n * n.dot(&v);
+    let len1_sq = p.norm_squared();
+    if len1_sq > 0.0 { p * (len0_sq / len1_sq).sqrt() } else { p }
+}
+
 /// Evaluates one contact and advances its history by `dt` (s).
 #[inline]
 pub fn hertz_mindlin(
@@ -93,15 +105,7 @@ pub fn hertz_mindlin(
 
     // Tangential: rotate the history onto the current tangent plane, keep its length, integrate v_t.
     let vt = c.v_rel - n * vn;
-    let mut xi = hist.xi;
-    let len0_sq = xi.norm_squared();
-    if len0_sq > 0.0 {
-        xi -= n * n.dot(&xi);
-        let len1_sq = xi.norm_squared();
-        if len1_sq > 0.0 {
-            xi *= (len0_sq / len1_sq).sqrt();
-        }
-    }
+    let mut xi = onto_tangent_plane(hist.xi, &n);
     xi += vt * dt;
     let s_t = 8.0 * k.g_star * sqrt_rd;
     let f_spring = xi * (-s_t);
@@ -148,15 +152,7 @@ pub fn hertz_mindlin(
                 let wr_roll = wr - n * n.dot(&wr);
                 let k_n = fn_elastic / c.overlap; // 4/3 E* √(R* δ)
                 let k_r = 2.25 * k_n * k.mu_r * k.mu_r * c.r_eff * c.r_eff;
-                let mut m = hist.roll;
-                let l0 = m.norm_squared();
-                if l0 > 0.0 {
-                    m -= n * n.dot(&m);
-                    let l1 = m.norm_squared();
-                    if l1 > 0.0 {
-                        m *= (l0 / l1).sqrt();
-                    }
-                }
+                let mut m = onto_tangent_plane(hist.roll, &n);
                 m -= wr_roll * (k_r * dt);
                 let m_limit = k.mu_r * c.r_eff * fn_total.abs();
                 let m_sq = m.norm_squared();

@@ -176,6 +176,17 @@ struct WallContact {
     hist: ContactHistory,
 }
 
+/// The walls in the world frame at their owners' current poses.
+fn prepared_walls<'a>(walls: &'a [Wall], kinematic: &[KinematicBody]) -> Vec<Prepared<'a>> {
+    walls
+        .iter()
+        .map(|w| {
+            let k = &kinematic[w.body];
+            w.prepare(&Pose { position: k.position, orientation: k.orientation })
+        })
+        .collect()
+}
+
 #[inline]
 fn body_omega(b: &Body) -> Vec3 {
     if b.isotropic { b.l * b.inv_inertia.x } else { omega_from_angular_momentum(&b.q, &b.inv_inertia, &b.l) }
@@ -605,14 +616,7 @@ impl DemWorld {
             .iter()
             .map(|w| matches!(self.kinematic[w.body].motion, crate::boundary::Motion::Fixed))
             .collect();
-        let prepared: Vec<Prepared<'_>> = self
-            .walls
-            .iter()
-            .map(|w| {
-                let k = &self.kinematic[w.body];
-                w.prepare(&Pose { position: k.position, orientation: k.orientation })
-            })
-            .collect();
+        let prepared = prepared_walls(&self.walls, &self.kinematic);
         let (mut scratch, mut mesh_out, mut hits) = (Vec::new(), Vec::new(), Vec::new());
         for s in &self.kin {
             for (wi, p) in prepared.iter().enumerate() {
@@ -647,14 +651,7 @@ impl DemWorld {
         let opts = self.params.contact;
         let walls = &self.walls;
         let kinematic = &self.kinematic;
-        let prepared: Vec<Prepared<'_>> = self
-            .walls
-            .iter()
-            .map(|w| {
-                let k = &self.kinematic[w.body];
-                w.prepare(&Pose { position: k.position, orientation: k.orientation })
-            })
-            .collect();
+        let prepared = prepared_walls(&self.walls, &self.kinematic);
         let prepared = &prepared;
         let old_start = &self.wall_start;
         let cand_start = &self.wall_cand_start;
