@@ -30,6 +30,7 @@ import sys
 import time
 from pathlib import Path
 
+sys.dont_write_bytecode = True  # keep tools/bench free of __pycache__
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import liggghts_gen as lg  # noqa: E402
 
