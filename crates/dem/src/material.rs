@@ -129,6 +129,8 @@ pub struct PairConstants {
     pub g_star: Real,
     /// Damping factor −2 √(5/6) β ≥ 0, β = ln e / √(ln² e + π²) (dimensionless).
     pub damping: Real,
+    /// √(S_t/S_n) = √(4 G*/E*): the tangential damping coefficient over the normal one.
+    pub tangential_damping_ratio: Real,
     /// Static friction coefficient μs.
     pub mu_s: Real,
     /// Rolling friction coefficient μr.
@@ -150,6 +152,7 @@ impl PairConstants {
             e_star,
             g_star,
             damping: -2.0 * SQRT_FIVE_SIXTHS * beta,
+            tangential_damping_ratio: (4.0 * g_star / e_star).sqrt(),
             mu_s: p.static_friction,
             mu_r: p.rolling_friction,
         }

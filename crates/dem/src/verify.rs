@@ -284,11 +284,13 @@ pub fn run_impact(c: &ImpactConfig) -> ImpactResult {
             });
         }
     }
+    // Bodies by id (0 = sphere 1, 1 = sphere 2): indices are the engine's to reorder.
+    let state = |w: &DemWorld, id: u64| w.body_state(id).expect("impact bodies are never removed");
     let overlap = |w: &DemWorld| -> Real {
-        let a = w.body_state_at(0).position;
+        let a = state(w, 0).position;
         match i.kind {
             ImpactKind::SpherePlane => r - a.z,
-            ImpactKind::SphereSphere => 2.0 * r - (a - w.body_state_at(1).position).norm(),
+            ImpactKind::SphereSphere => 2.0 * r - (a - state(w, 1).position).norm(),
         }
     };
     let mut history = Vec::new();
@@ -296,11 +298,11 @@ pub fn run_impact(c: &ImpactConfig) -> ImpactResult {
     let mut prev = (0.0, overlap(&w));
     let (mut t_start, mut t_end) = (Real::NAN, Real::NAN);
     let max_steps = (200.0 * analytic.contact_time_s / dt) as u64 + 10_000;
-    let s0 = w.body_state_at(0);
+    let s0 = state(&w, 0);
     for _ in 0..max_steps {
         w.step();
         let d = overlap(&w);
-        let s = w.body_state_at(0);
+        let s = state(&w, 0);
         let f = s.contact_force;
         history.push(HistoryRow {
             time_s: w.time(),
@@ -319,7 +321,7 @@ pub fn run_impact(c: &ImpactConfig) -> ImpactResult {
     }
     // One more step so that the last force (if any) is applied and the velocities are final.
     w.step();
-    let s1 = w.body_state_at(0);
+    let s1 = state(&w, 0);
     let rel_n = |s: &crate::pipeline::BodyState, other: Option<crate::pipeline::BodyState>| match other {
         Some(o) => s.velocity.z - o.velocity.z,
         None => s.velocity.z,
@@ -329,7 +331,7 @@ pub fn run_impact(c: &ImpactConfig) -> ImpactResult {
         Some(o) => s0.velocity.z - o.z,
         None => s0.velocity.z,
     };
-    let other1 = (i.kind == ImpactKind::SphereSphere).then(|| w.body_state_at(1));
+    let other1 = (i.kind == ImpactKind::SphereSphere).then(|| state(&w, 1));
     let vrel_after = rel_n(&s1, other1);
     let max_overlap = history.iter().map(|h| h.overlap_m).fold(Real::NEG_INFINITY, Real::max);
     let max_fn = history.iter().map(|h| h.normal_force_n).fold(Real::NEG_INFINITY, Real::max);

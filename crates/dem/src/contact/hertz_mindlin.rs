@@ -73,11 +73,15 @@ pub struct ContactOutput {
 /// Rotates a history vector onto the tangent plane of normal `n`, keeping its length.
 #[inline]
 fn onto_tangent_plane(v: Vec3, n: &Vec3) -> Vec3 {
+    let vn = n.dot(&v);
+    let p = v - n * vn;
     let len0_sq = v.norm_squared();
-    if len0_sq == 0.0 {
-        return v;
+    // The length lost by projecting is (v·n)²/(2|v|²) relatively; below 1e-8 of |v|² (a turn of the
+    // contact frame under 1e-4 rad in one step, i.e. nearly always) it is ≤ 5e-9 and the exact
+    // rescale — a division and a square root on the kernel's critical path — is skipped.
+    if vn * vn <= 1e-8 * len0_sq {
+        return p;
     }
-    let p = v - n * n.dot(&v);
     let len1_sq = p.norm_squared();
     if len1_sq > 0.0 { p * (len0_sq / len1_sq).sqrt() } else { p }
 }
@@ -117,7 +121,8 @@ pub fn hertz_mindlin(
         xi *= ratio;
         (f_spring * ratio, true)
     } else {
-        let gamma_t = k.damping * (s_t * c.m_eff).sqrt();
+        // γ_t = −2√(5/6) β √(S_t m*) = γ_n √(S_t/S_n), and S_t/S_n = 4 G*/E* is a pair constant.
+        let gamma_t = gamma_n * k.tangential_damping_ratio;
         let f = f_spring - vt * gamma_t;
         let f_sq = f.norm_squared();
         if f_sq > lim_sq { (f * (f_limit / f_sq.sqrt()), true) } else { (f, false) }

@@ -218,6 +218,35 @@ impl NeighborList {
         out
     }
 
+    /// The list after renumbering the spheres by the permutation `map[old] = new`. A pair whose order
+    /// flips (new i > new j) has its value passed through `flip` (a history seen from the other side).
+    pub(crate) fn permute<T: Copy>(&self, map: &[u32], vals: &[T], flip: impl Fn(T) -> T) -> (Self, Vec<T>) {
+        let n = map.len();
+        let mut triples: Vec<(u32, u32, T)> = Vec::with_capacity(self.len());
+        for i in 0..self.row_start.len().saturating_sub(1) {
+            for k in self.row(i) {
+                let (a, b) = (map[i], map[self.cols[k] as usize]);
+                triples.push(if a < b { (a, b, vals[k]) } else { (b, a, flip(vals[k])) });
+            }
+        }
+        triples.sort_unstable_by_key(|t| (t.0, t.1));
+        let mut counts = vec![0u32; n];
+        for t in &triples {
+            counts[t.0 as usize] += 1;
+        }
+        let cols = triples.iter().map(|t| t.1).collect();
+        let out_vals = triples.iter().map(|t| t.2).collect();
+        let mut ref_pos = vec![Vec3::zeros(); n];
+        for (old, &new) in map.iter().enumerate() {
+            if old < self.ref_pos.len() {
+                ref_pos[new as usize] = self.ref_pos[old];
+            }
+        }
+        let mut list = Self::assemble(vec![(counts, cols)], &ref_pos, self.builds);
+        list.ref_pos = ref_pos;
+        (list, out_vals)
+    }
+
     /// The list after removing spheres: `map[old] = Some(new)` (monotonic). Values move with their pairs.
     pub(crate) fn remap<T: Copy>(&self, map: &[Option<u32>], vals: &[T], new_pos: &[Vec3]) -> (Self, Vec<T>) {
         let n_new = new_pos.len();

@@ -2,6 +2,7 @@
 
 mod observer;
 mod par;
+mod team;
 mod world;
 
 pub use observer::{ContactKind, ContactReport, NullObserver, Observer, StepView};

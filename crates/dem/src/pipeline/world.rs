@@ -10,7 +10,8 @@
 //! identical for any number of threads.
 
 use super::observer::{ContactKind, ContactReport, Observer, StepView};
-use super::par::{chunks, map_chunks, split_at_bounds};
+use super::par::{chunks, split_at_bounds, weighted_chunks};
+use super::team::{Team, map_parts};
 use crate::boundary::{KinematicBody, KinematicId, Pose, Prepared, Wall, WallId};
 use crate::contact::{ContactHistory, ContactInput, hertz_mindlin};
 use crate::dynamics::{ClumpTemplate, Integrator, omega_from_angular_momentum};
@@ -157,8 +158,9 @@ struct SphereKin {
 
 #[derive(Clone, Copy, Debug, Default)]
 struct PairOut {
+    /// Force on the first sphere (N).
     f: Vec3,
-    ti: Vec3,
+    /// Torque on the second sphere's body (N·m); the first sphere's share is summed in phase B.
     tj: Vec3,
     active: bool,
 }
@@ -171,7 +173,6 @@ struct WallContact {
     normal: Vec3,
     overlap: Real,
     force: Vec3,
-    torque: Vec3,
     wall_torque: Vec3,
     hist: ContactHistory,
 }
@@ -211,6 +212,8 @@ pub struct DemWorld {
     nlist: NeighborList,
     pair_hist: Vec<ContactHistory>,
     pair_out: Vec<PairOut>,
+    /// Per sphere: force and torque (about its body's centre) from its own row of pairs and its walls.
+    sphere_acc: Vec<(Vec3, Vec3)>,
     wall_start: Vec<u32>,
     wall_contacts: Vec<WallContact>,
     kin_loads: Vec<(Vec3, Vec3)>,
@@ -220,6 +223,7 @@ pub struct DemWorld {
     wall_cand: Vec<u32>,
     skin: Real,
     grain: usize,
+    team: Option<Team>,
     needs_rebuild: bool,
     stats: StepStats,
 }
@@ -243,13 +247,15 @@ impl DemWorld {
             nlist: NeighborList::default(),
             pair_hist: Vec::new(),
             pair_out: Vec::new(),
+            sphere_acc: Vec::new(),
             wall_start: vec![0],
             wall_contacts: Vec::new(),
             kin_loads: Vec::new(),
             wall_cand_start: vec![0],
             wall_cand: Vec::new(),
             skin: 0.0,
-            grain: 2048,
+            grain: 64,
+            team: None,
             needs_rebuild: true,
             stats: StepStats::default(),
         }
@@ -270,9 +276,9 @@ impl DemWorld {
         self.steps
     }
 
-    /// Sets the smallest number of bodies or spheres per parallel work item (default 2048; below
-    /// about that, one thread is faster than two at this engine's per-step synchronisation cost).
-    /// Results do not depend on it: it only decides how work is split.
+    /// Sets the smallest number of bodies or spheres per thread (default 64). The number of threads is
+    /// that of the rayon pool the step runs in. Results do not depend on either: they only decide how
+    /// work is split.
     pub fn set_parallel_grain(&mut self, grain: usize) {
         self.grain = grain.max(1);
     }
@@ -505,6 +511,7 @@ impl DemWorld {
     pub fn step_with(&mut self, obs: &mut dyn Observer) {
         let dt = self.params.time_step_s;
         let t_new = self.time + dt;
+        self.ensure_team();
         if self.skin <= 0.0 {
             let rmax = self.kin.iter().map(|s| s.r).fold(0.0, Real::max);
             self.skin = self.params.skin_m.unwrap_or(0.5 * rmax);
@@ -542,7 +549,7 @@ impl DemWorld {
     /// sphere displacement since the last list build.
     fn phase_a(&mut self, dt: Real) -> Real {
         let verlet = self.params.integrator == Integrator::VelocityVerlet;
-        let ranges = chunks(self.bodies.len(), self.grain);
+        let ranges = chunks(self.bodies.len(), self.grain, self.threads());
         let body_bounds: Vec<usize> = std::iter::once(0).chain(ranges.iter().map(|r| r.end)).collect();
         let sphere_bounds: Vec<usize> = body_bounds
             .iter()
@@ -584,24 +591,86 @@ impl DemWorld {
             max2
         };
         let parts: Vec<(&mut [Body], &mut [SphereKin])> = body_parts.into_iter().zip(kin_parts).collect();
-        let max2 = if parts.len() <= 1 {
-            parts.into_iter().map(work).fold(0.0, Real::max)
-        } else {
-            use rayon::prelude::*;
-            parts.into_par_iter().map(work).reduce(|| 0.0, Real::max)
-        };
+        let max2 = map_parts(self.team.as_ref(), parts, work).into_iter().fold(0.0, Real::max);
         if have_ref { max2 } else { Real::INFINITY }
     }
 
+    /// Renumbers bodies (and their spheres) in the order of the grid cell their centre lies in, so that
+    /// neighbours in space are neighbours in memory (as LIGGGHTS's `atom_modify sort`). Contact
+    /// histories follow their pairs. Only worth it, and only done, above 256 bodies.
+    fn sort_spatially(&mut self, cell: Real) {
+        let nb = self.bodies.len();
+        if nb <= 256 {
+            return;
+        }
+        let mut lo = Vec3::repeat(Real::INFINITY);
+        for b in &self.bodies {
+            lo = lo.inf(&b.x);
+        }
+        let inv = 1.0 / cell;
+        let mut keys: Vec<(u64, u32)> = self
+            .bodies
+            .iter()
+            .enumerate()
+            .map(|(k, b)| {
+                let c = (b.x - lo) * inv;
+                let (x, y, z) = (c.x.max(0.0) as u64, c.y.max(0.0) as u64, c.z.max(0.0) as u64);
+                ((z.min(0x1f_ffff) << 42) | (y.min(0x1f_ffff) << 21) | x.min(0x1f_ffff), k as u32)
+            })
+            .collect();
+        keys.sort_unstable();
+        if keys.iter().enumerate().all(|(k, e)| e.1 as usize == k) {
+            return;
+        }
+        let mut sphere_map = vec![0u32; self.kin.len()];
+        let mut bodies = Vec::with_capacity(nb);
+        let mut kin = Vec::with_capacity(self.kin.len());
+        let mut offsets = Vec::with_capacity(self.kin.len());
+        let mut wall_start = Vec::with_capacity(self.kin.len() + 1);
+        wall_start.push(0u32);
+        let mut wall_contacts = Vec::with_capacity(self.wall_contacts.len());
+        for &(_, old) in &keys {
+            let b = &self.bodies[old as usize];
+            let mut nb_ = b.clone();
+            nb_.first = kin.len() as u32;
+            for s in b.first as usize..(b.first + b.count) as usize {
+                let new_s = kin.len() as u32;
+                sphere_map[s] = new_s;
+                let mut sk = self.kin[s];
+                sk.body = bodies.len() as u32;
+                kin.push(sk);
+                offsets.push(self.offsets[s]);
+                for c in &self.wall_contacts[self.wall_start[s] as usize..self.wall_start[s + 1] as usize] {
+                    let mut c = *c;
+                    c.sphere = new_s;
+                    wall_contacts.push(c);
+                }
+                wall_start.push(wall_contacts.len() as u32);
+            }
+            bodies.push(nb_);
+        }
+        let flip = |h: ContactHistory| ContactHistory { xi: -h.xi, roll: -h.roll };
+        let (list, hist) = self.nlist.permute(&sphere_map, &self.pair_hist, flip);
+        self.nlist = list;
+        self.pair_hist = hist;
+        self.bodies = bodies;
+        self.kin = kin;
+        self.offsets = offsets;
+        self.wall_start = wall_start;
+        self.wall_contacts = wall_contacts;
+    }
+
     fn rebuild(&mut self) {
+        let rmax0 = self.kin.iter().map(|s| s.r).fold(0.0, Real::max);
+        self.sort_spatially(2.0 * rmax0 + self.skin);
         let pos: Vec<Vec3> = self.kin.iter().map(|s| s.x).collect();
         let radius: Vec<Real> = self.kin.iter().map(|s| s.r).collect();
         let body: Vec<u32> = self.kin.iter().map(|s| s.body).collect();
         let rmax = radius.iter().copied().fold(0.0, Real::max);
         let grid = CellGrid::new(&pos, 2.0 * rmax + self.skin);
-        let ranges = chunks(pos.len(), self.grain);
+        let ranges = chunks(pos.len(), self.grain, self.threads());
         let skin = self.skin;
-        let blocks = map_chunks(&ranges, |r| grid.rows(r, &pos, &radius, &body, skin));
+        let blocks = map_parts(self.team.as_ref(), ranges, |r| grid.rows(r, &pos, &radius, &body, skin));
         let list = NeighborList::assemble(blocks, &pos, self.nlist.builds + 1);
         self.pair_hist = list.transfer(&self.nlist, &self.pair_hist);
         self.nlist = list;
@@ -640,7 +709,8 @@ impl DemWorld {
     /// Phase B: contact forces of every listed pair, and wall contacts of every sphere.
     fn phase_b(&mut self, dt: Real) {
         let n = self.kin.len();
-        let ranges = chunks(n, self.grain);
+        let rs = &self.nlist.row_start;
+        let ranges = weighted_chunks(n, self.grain, self.threads(), |i| rs[i] as usize + 2 * i);
         let row_bounds: Vec<usize> =
             std::iter::once(0).chain(ranges.iter().map(|r| self.nlist.row_start[r.end] as usize)).collect();
         let out_parts = split_at_bounds(&mut self.pair_out, &row_bounds);
@@ -658,21 +728,28 @@ impl DemWorld {
         let cand = &self.wall_cand;
         let old_wc = &self.wall_contacts;
         let type_a = matches!(opts.rolling, RollingModel::ConstantTorque);
-        let work = |((range, out), hist): ((std::ops::Range<usize>, &mut [PairOut]), &mut [ContactHistory])| {
+        type Part<'p> =
+            (((std::ops::Range<usize>, &'p mut [PairOut]), &'p mut [ContactHistory]), &'p mut [(Vec3, Vec3)]);
+        let work = |(((range, out), hist), acc): Part<'_>| {
             let base = nl.row_start[range.start] as usize;
             let mut pair_contacts = 0usize;
             for i in range.clone() {
-                let ki = kin[i];
+                let ki = &kin[i];
+                let mut fi = Vec3::zeros();
+                let mut ti = Vec3::zeros();
                 for k in nl.row(i) {
-                    let kj = kin[nl.cols[k] as usize];
+                    let kj = &kin[nl.cols[k] as usize];
                     let d = ki.x - kj.x;
                     let dist2 = d.norm_squared();
                     let rs = ki.r + kj.r;
                     let o = &mut out[k - base];
                     let h = &mut hist[k - base];
                     if dist2 >= rs * rs {
-                        *o = PairOut::default();
-                        *h = ContactHistory::default();
+                        // Only a contact that just opened needs clearing.
+                        if o.active {
+                            *o = PairOut::default();
+                            *h = ContactHistory::default();
+                        }
                         continue;
                     }
                     pair_contacts += 1;
@@ -699,13 +776,11 @@ impl DemWorld {
                         arm_j: aj,
                     };
                     let res = hertz_mindlin(&input, k_ij, &opts, h, dt);
-                    *o = PairOut {
-                        f: res.force,
-                        ti: arm_i.cross(&res.force) + res.roll_torque_i,
-                        tj: arm_j.cross(&(-res.force)) + res.roll_torque_j,
-                        active: true,
-                    };
+                    fi += res.force;
+                    ti += arm_i.cross(&res.force) + res.roll_torque_i;
+                    *o = PairOut { f: res.force, tj: arm_j.cross(&(-res.force)) + res.roll_torque_j, active: true };
                 }
+                acc[i - range.start] = (fi, ti);
             }
             // Walls, sphere by sphere.
             let mut counts = Vec::with_capacity(range.len());
@@ -713,7 +788,7 @@ impl DemWorld {
             let mut hits = Vec::new();
             let mut scratch = Vec::new();
             let mut mesh_out = Vec::new();
-            for i in range {
+            for i in range.clone() {
                 let s = kin[i];
                 let before = wc.len();
                 let old = &old_wc[old_start[i] as usize..old_start[i + 1] as usize];
@@ -766,6 +841,10 @@ impl DemWorld {
                             arm_j: 0.0,
                         };
                         let res = hertz_mindlin(&input, kc, &opts, &mut hist, dt);
+                        let torque = arm.cross(&res.force) + res.roll_torque_i;
+                        let a = &mut acc[i - range.start];
+                        a.0 += res.force;
+                        a.1 += torque;
                         wc.push(WallContact {
                             sphere: i as u32,
                             wall: wi as u32,
@@ -773,7 +852,7 @@ impl DemWorld {
                             normal: hit.normal,
                             overlap: hit.overlap,
                             force: res.force,
-                            torque: arm.cross(&res.force) + res.roll_torque_i,
+
                             wall_torque: res.roll_torque_j,
                             hist,
                         });
@@ -783,13 +862,11 @@ impl DemWorld {
             }
             (pair_contacts, counts, wc)
         };
-        let items: Vec<_> = ranges.into_iter().zip(out_parts).zip(hist_parts).collect();
-        let results: Vec<(usize, Vec<u32>, Vec<WallContact>)> = if items.len() <= 1 {
-            items.into_iter().map(work).collect()
-        } else {
-            use rayon::prelude::*;
-            items.into_par_iter().map(work).collect()
-        };
+        self.sphere_acc.resize(n, (Vec3::zeros(), Vec3::zeros()));
+        let sphere_bounds: Vec<usize> = std::iter::once(0).chain(ranges.iter().map(|r| r.end)).collect();
+        let acc_parts = split_at_bounds(&mut self.sphere_acc, &sphere_bounds);
+        let items: Vec<_> = ranges.into_iter().zip(out_parts).zip(hist_parts).zip(acc_parts).collect();
+        let results: Vec<(usize, Vec<u32>, Vec<WallContact>)> = map_parts(self.team.as_ref(), items, work);
         let mut wall_start = Vec::with_capacity(n + 1);
         wall_start.push(0u32);
         let mut wall_contacts = Vec::with_capacity(self.wall_contacts.len());
@@ -820,29 +897,26 @@ impl DemWorld {
     fn phase_c(&mut self, dt: Real, integrate: bool) {
         let verlet = self.params.integrator == Integrator::VelocityVerlet;
         let g = self.gravity();
-        let ranges = chunks(self.bodies.len(), self.grain);
+        let ranges = chunks(self.bodies.len(), self.grain, self.threads());
         let bounds: Vec<usize> = std::iter::once(0).chain(ranges.iter().map(|r| r.end)).collect();
         let parts = split_at_bounds(&mut self.bodies, &bounds);
         let nl = &self.nlist;
         let out = &self.pair_out;
-        let ws = &self.wall_start;
-        let wc = &self.wall_contacts;
+        let acc = &self.sphere_acc;
         let work = |bodies: &mut [Body]| {
             for b in bodies.iter_mut() {
                 let mut f = Vec3::zeros();
                 let mut t = Vec3::zeros();
                 for s in b.first as usize..(b.first + b.count) as usize {
-                    for k in nl.row(s) {
-                        f += out[k].f;
-                        t += out[k].ti;
-                    }
+                    // Own row and walls (summed in phase B), then the pairs where s is second.
+                    f += acc[s].0;
+                    t += acc[s].1;
                     for &k in &nl.trans[nl.trans_start[s] as usize..nl.trans_start[s + 1] as usize] {
-                        f -= out[k as usize].f;
-                        t += out[k as usize].tj;
-                    }
-                    for c in &wc[ws[s] as usize..ws[s + 1] as usize] {
-                        f += c.force;
-                        t += c.torque;
+                        let o = &out[k as usize];
+                        if o.active {
+                            f -= o.f;
+                            t += o.tj;
+                        }
                     }
                 }
                 b.force = f + g * b.mass;
@@ -862,11 +936,22 @@ impl DemWorld {
                 b.w = body_omega(b);
             }
         };
-        if parts.len() <= 1 {
-            parts.into_iter().for_each(work);
-        } else {
-            use rayon::prelude::*;
-            parts.into_par_iter().for_each(work);
+        map_parts(self.team.as_ref(), parts, work);
+    }
+
+    /// Threads of the current team (1 without one).
+    fn threads(&self) -> usize {
+        self.team.as_ref().map_or(1, Team::size)
+    }
+
+    /// Makes the team match the thread count of the current rayon pool (the caller's choice, e.g.
+    /// `ThreadPool::install`); one thread means no team.
+    fn ensure_team(&mut self) {
+        let want = rayon::current_num_threads().max(1);
+        if want == 1 {
+            self.team = None;
+        } else if self.team.as_ref().map(Team::size) != Some(want) {
+            self.team = Some(Team::new(want));
         }
     }
 
