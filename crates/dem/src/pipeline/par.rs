@@ -19,7 +19,7 @@ pub(crate) fn weighted_chunks(
 ) -> Vec<Range<usize>> {
     let k = (n / grain.max(1)).clamp(1, threads.max(1));
     if k == 1 || n == 0 {
-        return vec![0..n];
+        return std::iter::once(0..n).collect();
     }
     let total = cum(n).max(1);
     let mut bounds = vec![0usize];
