@@ -41,8 +41,14 @@ PLAN: list[tuple[str, int]] = [
 ]
 
 
-def run_ours(binary: str, case: str, threads: int, timeout: float | None) -> dict:
+def run_ours(binary: str, case: str, threads: int, timeout: float | None,
+             settle: int | None = None, timed: int | None = None) -> dict:
+    """Ours, with the same settling and timed step counts as the peer when given."""
     cmd = [binary, "bench", "--case", case, "--threads", str(threads), "--json"]
+    if settle is not None:
+        cmd += ["--settle", str(settle)]
+    if timed is not None:
+        cmd += ["--steps", str(timed)]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed (rc={proc.returncode}):\n"
@@ -172,7 +178,8 @@ def main(argv: list[str] | None = None) -> int:
         for p in range(a.pairs):
             if do_ours:
                 busy = busy_cores()
-                r, other = watched(run_ours, a.ours, case_name, n, a.timeout)
+                r, other = watched(run_ours, a.ours, case_name, n, a.timeout,
+                                   case.settle_steps, case.timed_steps)
                 note = busy_note(busy, other)
                 r["busy_cores_before"], r["other_cores_during"] = busy, other
                 ours_runs.append(r)

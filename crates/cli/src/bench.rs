@@ -18,12 +18,16 @@ pub struct Args {
     /// wall_s, real_time_factor, peak_rss_bytes) instead of a table.
     #[arg(long)]
     json: bool,
-    /// Timed steps (default: 50,000; box20k 5,000).
+    /// Timed steps (default: 50,000; box20k 10,000).
     #[arg(long)]
     steps: Option<u64>,
-    /// Settling steps before timing (default: 25,000; box20k 10,000).
+    /// Settling steps before timing (default: 25,000).
     #[arg(long)]
     settle: Option<u64>,
+    /// Also print where the time of the timed phase went (integration, neighbour lists, contacts,
+    /// other) on stderr.
+    #[arg(long)]
+    profile: bool,
     /// Seed of the lattice jitter and the diameters.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -79,6 +83,7 @@ pub fn run(a: Args) -> Result<()> {
                     bar.set_position(k);
                 }
             }
+            w.reset_timers();
             let t0 = Instant::now();
             let mut contacts = 0.0;
             for k in 0..timed {
@@ -97,6 +102,19 @@ pub fn run(a: Args) -> Result<()> {
         let cps = contacts / (timed as f64 * n as f64);
         let rtf = timed as f64 * w.params.time_step_s / wall;
         let rss = peak_rss_bytes();
+        if a.profile {
+            let t = w.timers();
+            let per = |x: f64| x / t.steps as f64 * 1e6;
+            eprintln!(
+                "{} threads {threads}: per step integrate {:.1} µs (first half {:.1}), neighbour lists {:.1} µs, contacts {:.1} µs, other {:.1} µs",
+                case.name(),
+                per(t.integrate_s),
+                per(t.first_half_s),
+                per(t.neighbor_s),
+                per(t.contacts_s),
+                per(t.other_s)
+            );
+        }
         if a.json {
             println!(
                 "{}",

@@ -39,12 +39,13 @@ impl BenchCase {
         Self::ALL.into_iter().find(|c| c.name() == s)
     }
 
-    /// Default (settling steps, timed steps). box20k runs fewer steps than the spec's 25,000 + 50,000
-    /// so that a run stays within minutes; its bed has the same height and settles as fast.
+    /// Default (settling steps, timed steps). box20k times 10,000 steps instead of 50,000 so that a run
+    /// stays within minutes (its rate over 10,000 steps matches 50,000 within ~2 %); it settles for the
+    /// full 25,000 (after 10,000 its bed is still collapsing).
     pub fn default_steps(self) -> (u64, u64) {
         match self {
             BenchCase::Box600 | BenchCase::Clump200 => (25_000, 50_000),
-            BenchCase::Box20k => (10_000, 5_000),
+            BenchCase::Box20k => (25_000, 10_000),
         }
     }
 

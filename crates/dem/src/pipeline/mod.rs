@@ -6,4 +6,4 @@ mod team;
 mod world;
 
 pub use observer::{ContactKind, ContactReport, NullObserver, Observer, StepView};
-pub use world::{BodyId, BodySpec, BodyState, DemWorld, SimParams, StepStats, TemplateId};
+pub use world::{BodyId, BodySpec, BodyState, DemWorld, SimParams, StageTimers, StepStats, TemplateId};

@@ -193,3 +193,37 @@ mod tests {
         assert_eq!(map_parts(Some(&t), vec![1, 2], |x| x), vec![1, 2]);
     }
 }
+
+#[cfg(test)]
+mod timing {
+    use super::*;
+
+    /// `cargo test --release -p canetwin-dem team_speed -- --ignored --nocapture`
+    #[test]
+    #[ignore]
+    fn team_speed() {
+        let work = |n: usize| {
+            let mut x = 1.0f64;
+            for i in 0..n {
+                x = x * 1.000_000_1 + i as f64 * 1e-9;
+            }
+            x
+        };
+        let t = Team::new(2);
+        for w in [1000usize, 5000, 20000] {
+            let iters = 20000;
+            let t0 = std::time::Instant::now();
+            let mut s = 0.0;
+            for _ in 0..iters {
+                s += work(2 * w);
+            }
+            let serial = t0.elapsed().as_secs_f64() / iters as f64;
+            let t0 = std::time::Instant::now();
+            for _ in 0..iters {
+                s += map_parts(Some(&t), vec![w, w], work).iter().sum::<f64>();
+            }
+            let par = t0.elapsed().as_secs_f64() / iters as f64;
+            println!("work {w}: serial {:.2} µs, team {:.2} µs ({s:e})", serial * 1e6, par * 1e6);
+        }
+    }
+}

@@ -21,6 +21,7 @@ use crate::material::{ContactOptions, MaterialId, MaterialTable, RollingModel};
 use crate::math::{Aabb, Quat, Real, Vec3};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
+use std::time::Instant;
 
 /// Stable identifier of a body (never reused within a world).
 pub type BodyId = u64;
@@ -109,6 +110,23 @@ pub struct BodyState {
     pub contact_force: Vec3,
     /// Contact torque about the centre of mass received in the last step (N·m).
     pub contact_torque: Vec3,
+}
+
+/// Wall-clock time per stage of the step (s), summed over steps: where the time goes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct StageTimers {
+    /// Integration and sphere placement (phases A and C: half kicks, drift, rotation, force sums).
+    pub integrate_s: Real,
+    /// Of which the first half (phase A: half kick, drift, rotation, sphere placement).
+    pub first_half_s: Real,
+    /// Neighbour-list builds (cell grid, rows, history transfer, spatial sort, wall candidates).
+    pub neighbor_s: Real,
+    /// Contact evaluation: sphere pairs and walls (phase B) and its bookkeeping.
+    pub contacts_s: Real,
+    /// Kinematic loads, observer, removal, factories.
+    pub other_s: Real,
+    /// Steps timed.
+    pub steps: u64,
 }
 
 /// Counters of the last step.
@@ -224,6 +242,10 @@ pub struct DemWorld {
     skin: Real,
     grain: usize,
     team: Option<Team>,
+    timers: StageTimers,
+    /// Cached partitions (by sphere count, by pairs) and what they were computed for.
+    parts_cache: [Vec<usize>; 2],
+    parts_key: Option<(usize, usize, usize, u64, usize)>,
     needs_rebuild: bool,
     stats: StepStats,
 }
@@ -256,6 +278,9 @@ impl DemWorld {
             skin: 0.0,
             grain: 64,
             team: None,
+            timers: StageTimers::default(),
+            parts_cache: [Vec::new(), Vec::new()],
+            parts_key: None,
             needs_rebuild: true,
             stats: StepStats::default(),
         }
@@ -527,34 +552,53 @@ impl DemWorld {
             self.phase_b(0.0);
             self.phase_c(0.0, false);
         }
+        let t0 = Instant::now();
         for k in &mut self.kinematic {
             k.update(t_new);
         }
         let max_disp2 = self.phase_a(dt);
+        let t1 = Instant::now();
         let half = 0.5 * self.skin;
         if self.needs_rebuild || max_disp2 > half * half {
             self.rebuild();
         }
+        let t2 = Instant::now();
         self.phase_b(dt);
+        let t3 = Instant::now();
         self.phase_c(dt, true);
+        let t4 = Instant::now();
         self.accumulate_kinematic_loads();
         self.time = t_new;
         self.steps += 1;
         obs.after_step(&StepView { world: self });
         self.remove_outside(obs);
         self.run_factories(obs);
+        let t5 = Instant::now();
+        let tm = &mut self.timers;
+        tm.integrate_s += (t1 - t0).as_secs_f64() + (t4 - t3).as_secs_f64();
+        tm.first_half_s += (t1 - t0).as_secs_f64();
+        tm.neighbor_s += (t2 - t1).as_secs_f64();
+        tm.contacts_s += (t3 - t2).as_secs_f64();
+        tm.other_s += (t5 - t4).as_secs_f64();
+        tm.steps += 1;
+    }
+
+    /// Wall-clock time spent in each stage since the world was made (or the timers reset).
+    pub fn timers(&self) -> StageTimers {
+        self.timers
+    }
+
+    /// Resets the stage timers.
+    pub fn reset_timers(&mut self) {
+        self.timers = StageTimers::default();
     }
 
     /// Phase A: first half of the integration, then sphere placement. Returns the largest squared
     /// sphere displacement since the last list build.
     fn phase_a(&mut self, dt: Real) -> Real {
         let verlet = self.params.integrator == Integrator::VelocityVerlet;
-        let ranges = chunks(self.bodies.len(), self.grain, self.threads());
-        let body_bounds: Vec<usize> = std::iter::once(0).chain(ranges.iter().map(|r| r.end)).collect();
-        let sphere_bounds: Vec<usize> = body_bounds
-            .iter()
-            .map(|&b| if b < self.bodies.len() { self.bodies[b].first as usize } else { self.kin.len() })
-            .collect();
+        let body_bounds = self.body_partition(false);
+        let sphere_bounds = self.sphere_bounds(&body_bounds);
         let offsets = &self.offsets;
         let ref_pos = &self.nlist.ref_pos;
         let have_ref = ref_pos.len() == self.kin.len();
@@ -604,9 +648,16 @@ impl DemWorld {
             return;
         }
         let mut lo = Vec3::repeat(Real::INFINITY);
+        let mut hi = Vec3::repeat(Real::NEG_INFINITY);
         for b in &self.bodies {
             lo = lo.inf(&b.x);
+            hi = hi.sup(&b.x);
         }
+        // Longest axis first: the threads' contiguous parts then become slabs across the longest side,
+        // whose faces (where one thread reads what another wrote) are the smallest.
+        let ext = hi - lo;
+        let mut axes = [0usize, 1, 2];
+        axes.sort_by(|&a, &b| ext[b].total_cmp(&ext[a]).then(a.cmp(&b)));
         let inv = 1.0 / cell;
         let mut keys: Vec<(u64, u32)> = self
             .bodies
@@ -614,8 +665,8 @@ impl DemWorld {
             .enumerate()
             .map(|(k, b)| {
                 let c = (b.x - lo) * inv;
-                let (x, y, z) = (c.x.max(0.0) as u64, c.y.max(0.0) as u64, c.z.max(0.0) as u64);
-                ((z.min(0x1f_ffff) << 42) | (y.min(0x1f_ffff) << 21) | x.min(0x1f_ffff), k as u32)
+                let q = |a: usize| (c[a].max(0.0) as u64).min(0x1f_ffff);
+                ((q(axes[0]) << 42) | (q(axes[1]) << 21) | q(axes[2]), k as u32)
             })
             .collect();
         keys.sort_unstable();
@@ -709,8 +760,9 @@ impl DemWorld {
     /// Phase B: contact forces of every listed pair, and wall contacts of every sphere.
     fn phase_b(&mut self, dt: Real) {
         let n = self.kin.len();
-        let rs = &self.nlist.row_start;
-        let ranges = weighted_chunks(n, self.grain, self.threads(), |i| rs[i] as usize + 2 * i);
+        let bp = self.body_partition(true);
+        let sb = self.sphere_bounds(&bp);
+        let ranges: Vec<std::ops::Range<usize>> = sb.windows(2).map(|w| w[0]..w[1]).collect();
         let row_bounds: Vec<usize> =
             std::iter::once(0).chain(ranges.iter().map(|r| self.nlist.row_start[r.end] as usize)).collect();
         let out_parts = split_at_bounds(&mut self.pair_out, &row_bounds);
@@ -897,8 +949,7 @@ impl DemWorld {
     fn phase_c(&mut self, dt: Real, integrate: bool) {
         let verlet = self.params.integrator == Integrator::VelocityVerlet;
         let g = self.gravity();
-        let ranges = chunks(self.bodies.len(), self.grain, self.threads());
-        let bounds: Vec<usize> = std::iter::once(0).chain(ranges.iter().map(|r| r.end)).collect();
+        let bounds = self.body_partition(false);
         let parts = split_at_bounds(&mut self.bodies, &bounds);
         let nl = &self.nlist;
         let out = &self.pair_out;
@@ -937,6 +988,45 @@ impl DemWorld {
             }
         };
         map_parts(self.team.as_ref(), parts, work);
+    }
+
+    /// The bodies split into one contiguous part per thread: balanced by spheres plus listed pairs for
+    /// the contact phase (`by_pairs`), by spheres for the integration phases. (One split for all phases
+    /// would keep more data in each core's cache, but the half list gives early spheres more pairs, so
+    /// that split leaves the integration phases unbalanced, which measured slower.)
+    fn body_partition(&mut self, by_pairs: bool) -> Vec<usize> {
+        let key = (self.threads(), self.bodies.len(), self.kin.len(), self.nlist.builds, self.nlist.len());
+        if self.parts_key != Some(key) {
+            self.parts_cache = [self.compute_partition(false), self.compute_partition(true)];
+            self.parts_key = Some(key);
+        }
+        self.parts_cache[by_pairs as usize].clone()
+    }
+
+    fn compute_partition(&self, by_pairs: bool) -> Vec<usize> {
+        let nb = self.bodies.len();
+        let ranges = if by_pairs && self.nlist.row_start.len() == self.kin.len() + 1 {
+            let rs = &self.nlist.row_start;
+            let bodies = &self.bodies;
+            let nk = self.kin.len();
+            weighted_chunks(nb, self.grain, self.threads(), |b| {
+                let s = if b < nb { bodies[b].first as usize } else { nk };
+                rs[s] as usize + 2 * s
+            })
+        } else {
+            let bodies = &self.bodies;
+            let nk = self.kin.len();
+            weighted_chunks(nb, self.grain, self.threads(), |b| if b < nb { bodies[b].first as usize } else { nk })
+        };
+        std::iter::once(0).chain(ranges.iter().map(|r| r.end)).collect()
+    }
+
+    /// First sphere of each body bound.
+    fn sphere_bounds(&self, body_bounds: &[usize]) -> Vec<usize> {
+        body_bounds
+            .iter()
+            .map(|&b| if b < self.bodies.len() { self.bodies[b].first as usize } else { self.kin.len() })
+            .collect()
     }
 
     /// Threads of the current team (1 without one).
