@@ -87,7 +87,7 @@ fn onto_tangent_plane(v: Vec3, n: &Vec3) -> Vec3 {
 }
 
 /// Evaluates one contact and advances its history by `dt` (s).
-#[inline]
+#[inline(always)]
 pub fn hertz_mindlin(
     c: &ContactInput,
     k: &PairConstants,

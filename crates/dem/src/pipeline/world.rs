@@ -232,6 +232,9 @@ pub struct DemWorld {
     pair_out: Vec<PairOut>,
     /// Per sphere: force and torque (about its body's centre) from its own row of pairs and its walls.
     sphere_acc: Vec<(Vec3, Vec3)>,
+    /// Per sphere: the cost of its contact work in the last step (listed pairs, contacts, walls), which
+    /// balances the contact phase between threads.
+    row_cost: Vec<u32>,
     wall_start: Vec<u32>,
     wall_contacts: Vec<WallContact>,
     kin_loads: Vec<(Vec3, Vec3)>,
@@ -270,6 +273,7 @@ impl DemWorld {
             pair_hist: Vec::new(),
             pair_out: Vec::new(),
             sphere_acc: Vec::new(),
+            row_cost: Vec::new(),
             wall_start: vec![0],
             wall_contacts: Vec::new(),
             kin_loads: Vec::new(),
@@ -780,13 +784,16 @@ impl DemWorld {
         let cand = &self.wall_cand;
         let old_wc = &self.wall_contacts;
         let type_a = matches!(opts.rolling, RollingModel::ConstantTorque);
-        type Part<'p> =
-            (((std::ops::Range<usize>, &'p mut [PairOut]), &'p mut [ContactHistory]), &'p mut [(Vec3, Vec3)]);
-        let work = |(((range, out), hist), acc): Part<'_>| {
+        type Part<'p> = (
+            (((std::ops::Range<usize>, &'p mut [PairOut]), &'p mut [ContactHistory]), &'p mut [(Vec3, Vec3)]),
+            &'p mut [u32],
+        );
+        let work = |((((range, out), hist), acc), cost): Part<'_>| {
             let base = nl.row_start[range.start] as usize;
             let mut pair_contacts = 0usize;
             for i in range.clone() {
                 let ki = &kin[i];
+                cost[i - range.start] = 0;
                 let mut fi = Vec3::zeros();
                 let mut ti = Vec3::zeros();
                 for k in nl.row(i) {
@@ -805,6 +812,7 @@ impl DemWorld {
                         continue;
                     }
                     pair_contacts += 1;
+                    cost[i - range.start] += 3;
                     let dist = dist2.sqrt();
                     let nrm = d / dist;
                     let delta = rs - dist;
@@ -833,10 +841,13 @@ impl DemWorld {
                     *o = PairOut { f: res.force, tj: arm_j.cross(&(-res.force)) + res.roll_torque_j, active: true };
                 }
                 acc[i - range.start] = (fi, ti);
+                cost[i - range.start] += 1 + nl.row(i).len() as u32;
             }
             // Walls, sphere by sphere.
             let mut counts = Vec::with_capacity(range.len());
-            let mut wc: Vec<WallContact> = Vec::new();
+            // Sized from last step's count in this range: no regrowth in the common case.
+            let expect = (old_start[range.end] - old_start[range.start]) as usize;
+            let mut wc: Vec<WallContact> = Vec::with_capacity(expect + expect / 4 + 4);
             let mut hits = Vec::new();
             let mut scratch = Vec::new();
             let mut mesh_out = Vec::new();
@@ -911,13 +922,16 @@ impl DemWorld {
                     }
                 }
                 counts.push((wc.len() - before) as u32);
+                cost[i - range.start] += 3 * (wc.len() - before) as u32;
             }
             (pair_contacts, counts, wc)
         };
         self.sphere_acc.resize(n, (Vec3::zeros(), Vec3::zeros()));
         let sphere_bounds: Vec<usize> = std::iter::once(0).chain(ranges.iter().map(|r| r.end)).collect();
         let acc_parts = split_at_bounds(&mut self.sphere_acc, &sphere_bounds);
-        let items: Vec<_> = ranges.into_iter().zip(out_parts).zip(hist_parts).zip(acc_parts).collect();
+        self.row_cost.resize(n, 1);
+        let cost_parts = split_at_bounds(&mut self.row_cost, &sphere_bounds);
+        let items: Vec<_> = ranges.into_iter().zip(out_parts).zip(hist_parts).zip(acc_parts).zip(cost_parts).collect();
         let results: Vec<(usize, Vec<u32>, Vec<WallContact>)> = map_parts(self.team.as_ref(), items, work);
         let mut wall_start = Vec::with_capacity(n + 1);
         wall_start.push(0u32);
@@ -996,7 +1010,8 @@ impl DemWorld {
     /// that split leaves the integration phases unbalanced, which measured slower.)
     fn body_partition(&mut self, by_pairs: bool) -> Vec<usize> {
         let key = (self.threads(), self.bodies.len(), self.kin.len(), self.nlist.builds, self.nlist.len());
-        if self.parts_key != Some(key) {
+        // The contact phase's split follows the measured costs, refreshed every 16 steps.
+        if self.parts_key != Some(key) || (by_pairs && self.steps.is_multiple_of(16)) {
             self.parts_cache = [self.compute_partition(false), self.compute_partition(true)];
             self.parts_key = Some(key);
         }
@@ -1005,7 +1020,18 @@ impl DemWorld {
 
     fn compute_partition(&self, by_pairs: bool) -> Vec<usize> {
         let nb = self.bodies.len();
-        let ranges = if by_pairs && self.nlist.row_start.len() == self.kin.len() + 1 {
+        let ranges = if by_pairs && self.row_cost.len() == self.kin.len() && self.threads() > 1 {
+            let mut prefix = Vec::with_capacity(self.kin.len() + 1);
+            prefix.push(0usize);
+            for &c in &self.row_cost {
+                prefix.push(prefix.last().unwrap() + c as usize);
+            }
+            let bodies = &self.bodies;
+            let nk = self.kin.len();
+            weighted_chunks(nb, self.grain, self.threads(), |b| {
+                prefix[if b < nb { bodies[b].first as usize } else { nk }]
+            })
+        } else if by_pairs && self.nlist.row_start.len() == self.kin.len() + 1 {
             let rs = &self.nlist.row_start;
             let bodies = &self.bodies;
             let nk = self.kin.len();
