@@ -223,6 +223,9 @@ pub struct DemWorld {
     templates: Vec<Arc<ClumpTemplate>>,
     bodies: Vec<Body>,
     kin: Vec<SphereKin>,
+    /// Sphere centre and radius (m), packed: all the pair loop reads for a listed pair that does not
+    /// touch (most of them), one cache line for two spheres. Written with `kin` in phase A.
+    xr: Vec<[Real; 4]>,
     offsets: Vec<Vec3>,
     kinematic: Vec<KinematicBody>,
     walls: Vec<Wall>,
@@ -265,6 +268,7 @@ impl DemWorld {
             templates: Vec::new(),
             bodies: Vec::new(),
             kin: Vec::new(),
+            xr: Vec::new(),
             offsets: Vec::new(),
             kinematic: Vec::new(),
             walls: Vec::new(),
@@ -607,8 +611,10 @@ impl DemWorld {
         let ref_pos = &self.nlist.ref_pos;
         let have_ref = ref_pos.len() == self.kin.len();
         let body_parts = split_at_bounds(&mut self.bodies, &body_bounds);
+        self.xr.resize(self.kin.len(), [0.0; 4]);
         let kin_parts = split_at_bounds(&mut self.kin, &sphere_bounds);
-        let work = |(bodies, kin): (&mut [Body], &mut [SphereKin])| -> Real {
+        let xr_parts = split_at_bounds(&mut self.xr, &sphere_bounds);
+        let work = |((bodies, kin), xr): ((&mut [Body], &mut [SphereKin]), &mut [[Real; 4]])| -> Real {
             let base = kin.first().map(|_| bodies[0].first as usize).unwrap_or(0);
             let mut max2: Real = 0.0;
             for b in bodies.iter_mut() {
@@ -631,6 +637,7 @@ impl DemWorld {
                     s.x = b.x + arm;
                     s.v = b.v + b.w.cross(&arm);
                     s.w = b.w;
+                    xr[s0 + k] = [s.x.x, s.x.y, s.x.z, s.r];
                     if have_ref {
                         max2 = max2.max((s.x - ref_pos[b.first as usize + k]).norm_squared());
                     }
@@ -638,7 +645,7 @@ impl DemWorld {
             }
             max2
         };
-        let parts: Vec<(&mut [Body], &mut [SphereKin])> = body_parts.into_iter().zip(kin_parts).collect();
+        let parts: Vec<_> = body_parts.into_iter().zip(kin_parts).zip(xr_parts).collect();
         let max2 = map_parts(self.team.as_ref(), parts, work).into_iter().fold(0.0, Real::max);
         if have_ref { max2 } else { Real::INFINITY }
     }
@@ -718,6 +725,7 @@ impl DemWorld {
     fn rebuild(&mut self) {
         let rmax0 = self.kin.iter().map(|s| s.r).fold(0.0, Real::max);
         self.sort_spatially(2.0 * rmax0 + self.skin);
+        self.xr = self.kin.iter().map(|s| [s.x.x, s.x.y, s.x.z, s.r]).collect();
         let pos: Vec<Vec3> = self.kin.iter().map(|s| s.x).collect();
         let radius: Vec<Real> = self.kin.iter().map(|s| s.r).collect();
         let body: Vec<u32> = self.kin.iter().map(|s| s.body).collect();
@@ -772,6 +780,7 @@ impl DemWorld {
         let out_parts = split_at_bounds(&mut self.pair_out, &row_bounds);
         let hist_parts = split_at_bounds(&mut self.pair_hist, &row_bounds);
         let kin = &self.kin;
+        let xr = &self.xr;
         let nl = &self.nlist;
         let mats = &self.materials;
         let opts = self.params.contact;
@@ -797,10 +806,11 @@ impl DemWorld {
                 let mut fi = Vec3::zeros();
                 let mut ti = Vec3::zeros();
                 for k in nl.row(i) {
-                    let kj = &kin[nl.cols[k] as usize];
-                    let d = ki.x - kj.x;
+                    let j = nl.cols[k] as usize;
+                    let pj = &xr[j];
+                    let d = Vec3::new(ki.x.x - pj[0], ki.x.y - pj[1], ki.x.z - pj[2]);
                     let dist2 = d.norm_squared();
-                    let rs = ki.r + kj.r;
+                    let rs = ki.r + pj[3];
                     let o = &mut out[k - base];
                     let h = &mut hist[k - base];
                     if dist2 >= rs * rs {
@@ -811,6 +821,7 @@ impl DemWorld {
                         }
                         continue;
                     }
+                    let kj = &kin[j];
                     pair_contacts += 1;
                     cost[i - range.start] += 3;
                     let dist = dist2.sqrt();
