@@ -614,7 +614,8 @@ impl DemWorld {
         self.xr.resize(self.kin.len(), [0.0; 4]);
         let kin_parts = split_at_bounds(&mut self.kin, &sphere_bounds);
         let xr_parts = split_at_bounds(&mut self.xr, &sphere_bounds);
-        let work = |((bodies, kin), xr): ((&mut [Body], &mut [SphereKin]), &mut [[Real; 4]])| -> Real {
+        type Part<'p> = ((&'p mut [Body], &'p mut [SphereKin]), &'p mut [[Real; 4]]);
+        let work = |((bodies, kin), xr): Part<'_>| -> Real {
             let base = kin.first().map(|_| bodies[0].first as usize).unwrap_or(0);
             let mut max2: Real = 0.0;
             for b in bodies.iter_mut() {
