@@ -218,3 +218,34 @@ fn thread_count_determinism_on_a_600_sphere_settling_box() {
         assert_eq!(hash(t), h1, "state differs with {t} threads");
     }
 }
+
+/// The neighbour-list skin only decides how often the list is rebuilt, never the physics: with the
+/// contact histories carried correctly across rebuilds (and cleared when a contact opens), a settling
+/// box gives bitwise the same bodies with a 0.5 mm skin (rebuilt every few steps) as with a 12 mm one.
+/// (200 bodies: below the size at which the engine renumbers bodies spatially, which would change the
+/// summation order and so the last bits.)
+#[test]
+fn skin_and_rebuild_schedule_do_not_change_the_result() {
+    let run = |skin: f64| {
+        let mut w = BenchCase::Box600.build(11);
+        w.remove_bodies_where(|s| s.id >= 200);
+        w.params.skin_m = Some(skin);
+        for _ in 0..4_000 {
+            w.step();
+        }
+        let builds = w.stats().list_builds;
+        let bits: Vec<u64> = (0..w.body_count())
+            .flat_map(|k| {
+                let s = w.body_state_at(k);
+                [s.position, s.velocity, s.omega]
+                    .into_iter()
+                    .flat_map(|v| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>())
+            })
+            .collect();
+        (bits, builds)
+    };
+    let (a, na) = run(0.0005);
+    let (b, nb) = run(0.012);
+    assert!(na > 5 * nb, "rebuild counts {na} vs {nb}");
+    assert!(a == b, "results depend on the rebuild schedule");
+}

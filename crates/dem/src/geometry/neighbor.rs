@@ -253,7 +253,7 @@ impl NeighborList {
         let mut counts = vec![0u32; n_new];
         let mut cols = Vec::with_capacity(self.len());
         let mut out_vals = Vec::with_capacity(self.len());
-        for i in 0..self.row_start.len() - 1 {
+        for i in 0..self.row_start.len().saturating_sub(1) {
             let Some(ni) = map[i] else { continue };
             for k in self.row(i) {
                 if let Some(nj) = map[self.cols[k] as usize] {
@@ -264,13 +264,10 @@ impl NeighborList {
             }
         }
         let mut list = Self::assemble(vec![(counts, cols)], new_pos, self.builds);
-        let mut ref_pos = Vec::with_capacity(n_new);
-        for (i, m) in map.iter().enumerate() {
-            if m.is_some() {
-                ref_pos.push(self.ref_pos[i]);
-            }
+        // A list never built has no reference positions: the next step rebuilds it anyway.
+        if self.ref_pos.len() == map.len() {
+            list.ref_pos = map.iter().zip(&self.ref_pos).filter(|(m, _)| m.is_some()).map(|(_, p)| *p).collect();
         }
-        list.ref_pos = ref_pos;
         (list, out_vals)
     }
 }

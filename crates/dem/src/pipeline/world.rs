@@ -738,7 +738,13 @@ impl DemWorld {
         let list = NeighborList::assemble(blocks, &pos, self.nlist.builds + 1);
         self.pair_hist = list.transfer(&self.nlist, &self.pair_hist);
         self.nlist = list;
-        self.pair_out = vec![PairOut::default(); self.nlist.len()];
+        // Phase B clears a pair's history only when it was active (its contact just opened), so a pair
+        // that arrives with a history must count as active until it is evaluated.
+        self.pair_out = self
+            .pair_hist
+            .iter()
+            .map(|h| PairOut { active: *h != ContactHistory::default(), ..PairOut::default() })
+            .collect();
         self.needs_rebuild = false;
         // Wall candidates: a fixed wall can only come within reach of a sphere that moved skin/2.
         let mut start = Vec::with_capacity(self.kin.len() + 1);
