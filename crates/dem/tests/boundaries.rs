@@ -10,6 +10,19 @@ fn table() -> (MaterialTable, u16) {
     (mats, m)
 }
 
+/// Adds a sphere of the billet material (r = 12.5 mm) at rest.
+fn sphere_at_rest(w: &mut DemWorld, m: u16, position: Vec3) {
+    let t = w.add_template(ClumpTemplate::sphere(0.0125, 244.67));
+    w.add_body(&BodySpec {
+        template: t,
+        material: m,
+        position,
+        orientation: Quat::identity(),
+        velocity: Vec3::zeros(),
+        omega: Vec3::zeros(),
+    });
+}
+
 /// Settles one body (a sphere or the paper's 3-sphere billet, lying flat) on `floor` and returns the
 /// floor's load (N) and the body's final height (m).
 fn rest_on(floor: WallShape, clump: bool, x: f64, y: f64) -> (Vec3, f64, usize) {
@@ -122,15 +135,7 @@ fn externally_driven_plate_receives_the_load() {
         material: m,
         body: k,
     });
-    let t = w.add_template(ClumpTemplate::sphere(0.0125, 244.67));
-    w.add_body(&BodySpec {
-        template: t,
-        material: m,
-        position: Vec3::new(0.1, 0.0, 0.0126),
-        orientation: Quat::identity(),
-        velocity: Vec3::zeros(),
-        omega: Vec3::zeros(),
-    });
+    sphere_at_rest(&mut w, m, Vec3::new(0.1, 0.0, 0.0126));
     let v = 0.05;
     for _ in 0..50_000 {
         let t_next = w.time() + w.params.time_step_s;
@@ -249,15 +254,7 @@ fn rotating_wall_drags_a_sphere_by_its_surface_velocity() {
         material: m,
         body: k,
     });
-    let t = w.add_template(ClumpTemplate::sphere(0.0125, 244.67));
-    w.add_body(&BodySpec {
-        template: t,
-        material: m,
-        position: Vec3::new(0.2, 0.0, 0.0125),
-        orientation: Quat::identity(),
-        velocity: Vec3::zeros(),
-        omega: Vec3::zeros(),
-    });
+    sphere_at_rest(&mut w, m, Vec3::new(0.2, 0.0, 0.0125));
     for _ in 0..20_000 {
         w.step();
     }
