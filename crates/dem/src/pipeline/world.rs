@@ -211,6 +211,56 @@ fn body_omega(b: &Body) -> Vec3 {
     if b.isotropic { b.l * b.inv_inertia.x } else { omega_from_angular_momentum(&b.q, &b.inv_inertia, &b.l) }
 }
 
+/// Wall contacts of the last step, kept in the parts the contact phase made them in (contiguous sphere
+/// ranges, in order) instead of concatenated: copying them into one array made the main thread pull
+/// every other thread's contacts across cores each step.
+#[derive(Clone, Debug, Default)]
+struct WallStore {
+    parts: Vec<WallPart>,
+}
+
+#[derive(Clone, Debug)]
+struct WallPart {
+    /// First sphere of the part.
+    first: usize,
+    /// Local offsets into `contacts`, one per sphere of the part plus one.
+    start: Vec<u32>,
+    contacts: Vec<WallContact>,
+}
+
+impl WallStore {
+    /// One part holding per-sphere lists given in sphere order.
+    fn single(start: Vec<u32>, contacts: Vec<WallContact>) -> Self {
+        Self { parts: vec![WallPart { first: 0, start, contacts }] }
+    }
+
+    /// The contacts of sphere `i` (empty for a sphere newer than the store).
+    #[inline]
+    fn of_sphere(&self, i: usize) -> &[WallContact] {
+        for p in &self.parts {
+            if i >= p.first && i + 1 < p.first + p.start.len() {
+                let k = i - p.first;
+                return &p.contacts[p.start[k] as usize..p.start[k + 1] as usize];
+            }
+        }
+        &[]
+    }
+
+    /// Number of contacts of the spheres in `range`.
+    fn count_in(&self, range: std::ops::Range<usize>) -> usize {
+        range.map(|i| self.of_sphere(i).len()).sum()
+    }
+
+    /// All contacts in sphere order.
+    fn iter(&self) -> impl Iterator<Item = &WallContact> {
+        self.parts.iter().flat_map(|p| p.contacts.iter())
+    }
+
+    fn len(&self) -> usize {
+        self.parts.iter().map(|p| p.contacts.len()).sum()
+    }
+}
+
 /// A DEM simulation: materials, bodies, walls, kinematic bodies, factories and the step.
 pub struct DemWorld {
     /// Global parameters (time step, gravity, integrator, contact options).
@@ -238,8 +288,7 @@ pub struct DemWorld {
     /// Per sphere: the cost of its contact work in the last step (listed pairs, contacts, walls), which
     /// balances the contact phase between threads.
     row_cost: Vec<u32>,
-    wall_start: Vec<u32>,
-    wall_contacts: Vec<WallContact>,
+    wall_contacts: WallStore,
     kin_loads: Vec<(Vec3, Vec3)>,
     /// Per sphere (CSR), the walls to test: fixed walls within r + skin at the last list build;
     /// walls that move are always tested.
@@ -278,8 +327,7 @@ impl DemWorld {
             pair_out: Vec::new(),
             sphere_acc: Vec::new(),
             row_cost: Vec::new(),
-            wall_start: vec![0],
-            wall_contacts: Vec::new(),
+            wall_contacts: WallStore::default(),
             kin_loads: Vec::new(),
             wall_cand_start: vec![0],
             wall_cand: Vec::new(),
@@ -447,7 +495,6 @@ impl DemWorld {
                 body: self.bodies.len() as u32,
             });
             self.offsets.push(*o);
-            self.wall_start.push(*self.wall_start.last().unwrap());
         }
         self.bodies.push(b);
         self.needs_rebuild = true;
@@ -703,7 +750,7 @@ impl DemWorld {
                 sk.body = bodies.len() as u32;
                 kin.push(sk);
                 offsets.push(self.offsets[s]);
-                for c in &self.wall_contacts[self.wall_start[s] as usize..self.wall_start[s + 1] as usize] {
+                for c in self.wall_contacts.of_sphere(s) {
                     let mut c = *c;
                     c.sphere = new_s;
                     wall_contacts.push(c);
@@ -719,8 +766,7 @@ impl DemWorld {
         self.bodies = bodies;
         self.kin = kin;
         self.offsets = offsets;
-        self.wall_start = wall_start;
-        self.wall_contacts = wall_contacts;
+        self.wall_contacts = WallStore::single(wall_start, wall_contacts);
     }
 
     fn rebuild(&mut self) {
@@ -795,10 +841,9 @@ impl DemWorld {
         let kinematic = &self.kinematic;
         let prepared = prepared_walls(&self.walls, &self.kinematic);
         let prepared = &prepared;
-        let old_start = &self.wall_start;
+        let old_store = &self.wall_contacts;
         let cand_start = &self.wall_cand_start;
         let cand = &self.wall_cand;
-        let old_wc = &self.wall_contacts;
         let type_a = matches!(opts.rolling, RollingModel::ConstantTorque);
         type Part<'p> = (
             (((std::ops::Range<usize>, &'p mut [PairOut]), &'p mut [ContactHistory]), &'p mut [(Vec3, Vec3)]),
@@ -862,9 +907,10 @@ impl DemWorld {
                 cost[i - range.start] += 1 + nl.row(i).len() as u32;
             }
             // Walls, sphere by sphere.
-            let mut counts = Vec::with_capacity(range.len());
+            let mut start = Vec::with_capacity(range.len() + 1);
+            start.push(0u32);
             // Sized from last step's count in this range: no regrowth in the common case.
-            let expect = (old_start[range.end] - old_start[range.start]) as usize;
+            let expect = old_store.count_in(range.clone());
             let mut wc: Vec<WallContact> = Vec::with_capacity(expect + expect / 4 + 4);
             let mut hits = Vec::new();
             let mut scratch = Vec::new();
@@ -872,7 +918,7 @@ impl DemWorld {
             for i in range.clone() {
                 let s = kin[i];
                 let before = wc.len();
-                let old = &old_wc[old_start[i] as usize..old_start[i + 1] as usize];
+                let old = old_store.of_sphere(i);
                 let mut used = [false; 16];
                 for &wi in &cand[cand_start[i] as usize..cand_start[i + 1] as usize] {
                     let wi = wi as usize;
@@ -939,10 +985,10 @@ impl DemWorld {
                         });
                     }
                 }
-                counts.push((wc.len() - before) as u32);
+                start.push(wc.len() as u32);
                 cost[i - range.start] += 3 * (wc.len() - before) as u32;
             }
-            (pair_contacts, counts, wc)
+            (pair_contacts, WallPart { first: range.start, start, contacts: wc })
         };
         self.sphere_acc.resize(n, (Vec3::zeros(), Vec3::zeros()));
         let sphere_bounds: Vec<usize> = std::iter::once(0).chain(ranges.iter().map(|r| r.end)).collect();
@@ -950,24 +996,14 @@ impl DemWorld {
         self.row_cost.resize(n, 1);
         let cost_parts = split_at_bounds(&mut self.row_cost, &sphere_bounds);
         let items: Vec<_> = ranges.into_iter().zip(out_parts).zip(hist_parts).zip(acc_parts).zip(cost_parts).collect();
-        let results: Vec<(usize, Vec<u32>, Vec<WallContact>)> = map_parts(self.team.as_ref(), items, work);
-        let mut wall_start = Vec::with_capacity(n + 1);
-        wall_start.push(0u32);
-        let mut wall_contacts = Vec::with_capacity(self.wall_contacts.len());
+        let results: Vec<(usize, WallPart)> = map_parts(self.team.as_ref(), items, work);
         let mut pair_contacts = 0;
-        for (pc, counts, wc) in results {
+        let mut parts = Vec::with_capacity(results.len());
+        for (pc, part) in results {
             pair_contacts += pc;
-            for c in counts {
-                let last = *wall_start.last().unwrap();
-                wall_start.push(last + c);
-            }
-            wall_contacts.extend(wc);
+            parts.push(part);
         }
-        if n == 0 {
-            wall_start = vec![0];
-        }
-        self.wall_start = wall_start;
-        self.wall_contacts = wall_contacts;
+        self.wall_contacts = WallStore { parts };
         self.stats = StepStats {
             listed_pairs: self.nlist.len(),
             pair_contacts,
@@ -1093,7 +1129,7 @@ impl DemWorld {
         for l in &mut self.kin_loads {
             *l = (Vec3::zeros(), Vec3::zeros());
         }
-        for c in &self.wall_contacts {
+        for c in self.wall_contacts.iter() {
             let w = &self.walls[c.wall as usize];
             let k = &self.kinematic[w.body];
             let f = -c.force;
@@ -1129,7 +1165,7 @@ impl DemWorld {
                 map[s] = Some(kin.len() as u32);
                 let mut sk = self.kin[s];
                 sk.body = new_body;
-                for c in &self.wall_contacts[self.wall_start[s] as usize..self.wall_start[s + 1] as usize] {
+                for c in self.wall_contacts.of_sphere(s) {
                     let mut c = *c;
                     c.sphere = kin.len() as u32;
                     wall_contacts.push(c);
@@ -1149,8 +1185,7 @@ impl DemWorld {
         self.bodies = bodies;
         self.kin = kin;
         self.offsets = offsets;
-        self.wall_start = wall_start;
-        self.wall_contacts = wall_contacts;
+        self.wall_contacts = WallStore::single(wall_start, wall_contacts);
         self.needs_rebuild = true;
         removed
     }
@@ -1219,7 +1254,7 @@ impl DemWorld {
                 });
             }
         }
-        for c in &self.wall_contacts {
+        for c in self.wall_contacts.iter() {
             v.push(ContactReport {
                 kind: ContactKind::Wall {
                     body: self.bodies[self.kin[c.sphere as usize].body as usize].id,
@@ -1254,7 +1289,7 @@ impl DemWorld {
         for hst in &self.pair_hist {
             hst.xi.iter().for_each(|&x| eat(x));
         }
-        for c in &self.wall_contacts {
+        for c in self.wall_contacts.iter() {
             c.hist.xi.iter().for_each(|&x| eat(x));
         }
         h
