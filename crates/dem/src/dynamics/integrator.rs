@@ -44,7 +44,7 @@ pub fn omega_from_angular_momentum(q: &Quat, inv_inertia: &Vec3, l: &Vec3) -> Ve
 /// Advances the orientation over `dt` (s) at fixed angular momentum `l` with the implicit-midpoint
 /// rotation described in the module docs. For an isotropic body ω does not depend on q and a single
 /// exact exponential step is taken.
-#[inline]
+#[inline(always)]
 pub(crate) fn rotate(q: &Quat, inv_inertia: &Vec3, l: &Vec3, dt: Real, isotropic: bool) -> Quat {
     if isotropic {
         let w = l * inv_inertia.x;
@@ -60,7 +60,7 @@ pub(crate) fn rotate(q: &Quat, inv_inertia: &Vec3, l: &Vec3, dt: Real, isotropic
 /// Rotation by the rotation vector `v` (rad): normalise(1, v/2), which equals the exact exponential
 /// to a relative angle error of |v|²/12 per step (≤ 1e-7 at the rotation rates and steps of DEM),
 /// without trigonometric calls.
-#[inline]
+#[inline(always)]
 fn exp_map(v: &Vec3) -> Quat {
     Quat::new_normalize(nalgebra::Quaternion::new(1.0, 0.5 * v.x, 0.5 * v.y, 0.5 * v.z))
 }

@@ -206,9 +206,10 @@ fn prepared_walls<'a>(walls: &'a [Wall], kinematic: &[KinematicBody]) -> Vec<Pre
         .collect()
 }
 
-#[inline]
-fn body_omega(b: &Body) -> Vec3 {
-    if b.isotropic { b.l * b.inv_inertia.x } else { omega_from_angular_momentum(&b.q, &b.inv_inertia, &b.l) }
+/// ω of a body with orientation `q` and angular momentum `l` (isotropic shortcut ω = L / I).
+#[inline(always)]
+fn omega_of(b: &Body, q: &Quat, l: &Vec3) -> Vec3 {
+    if b.isotropic { l * b.inv_inertia.x } else { omega_from_angular_momentum(q, &b.inv_inertia, l) }
 }
 
 /// Wall contacts of the last step, kept in the parts the contact phase made them in (contiguous sphere
@@ -666,28 +667,33 @@ impl DemWorld {
             let base = kin.first().map(|_| bodies[0].first as usize).unwrap_or(0);
             let mut max2: Real = 0.0;
             for b in bodies.iter_mut() {
+                // Work on locals and store once: re-reading fields just written through wider or
+                // narrower stores stalls on store forwarding (it was a quarter of this phase).
+                let (mut x, mut v, mut l, mut q, mut w) = (b.x, b.v, b.l, b.q, b.w);
                 if verlet {
-                    b.v += b.force * (0.5 * dt * b.inv_mass);
-                    b.x += b.v * dt;
-                    b.l += b.torque * (0.5 * dt);
-                    b.q = crate::dynamics::rotate_body(&b.q, &b.inv_inertia, &b.l, dt, b.isotropic);
-                    b.w = body_omega(b);
+                    v += b.force * (0.5 * dt * b.inv_mass);
+                    x += v * dt;
+                    l += b.torque * (0.5 * dt);
+                    q = crate::dynamics::rotate_body(&q, &b.inv_inertia, &l, dt, b.isotropic);
+                    w = omega_of(b, &q, &l);
+                    (b.x, b.v, b.l, b.q, b.w) = (x, v, l, q, w);
                 }
                 let s0 = b.first as usize - base;
                 for (k, s) in kin[s0..s0 + b.count as usize].iter_mut().enumerate() {
                     let off = &offsets[b.first as usize + k];
-                    let arm = if b.count == 1 && off.x == 0.0 && off.y == 0.0 && off.z == 0.0 {
-                        Vec3::zeros()
+                    let (arm, sx, sv) = if b.count == 1 && off.x == 0.0 && off.y == 0.0 && off.z == 0.0 {
+                        (Vec3::zeros(), x, v)
                     } else {
-                        b.q.transform_vector(off)
+                        let arm = q.transform_vector(off);
+                        (arm, x + arm, v + w.cross(&arm))
                     };
                     s.arm = arm;
-                    s.x = b.x + arm;
-                    s.v = b.v + b.w.cross(&arm);
-                    s.w = b.w;
-                    xr[s0 + k] = [s.x.x, s.x.y, s.x.z, s.r];
+                    s.x = sx;
+                    s.v = sv;
+                    s.w = w;
+                    xr[s0 + k] = [sx.x, sx.y, sx.z, s.r];
                     if have_ref {
-                        max2 = max2.max((s.x - ref_pos[b.first as usize + k]).norm_squared());
+                        max2 = max2.max((sx - ref_pos[b.first as usize + k]).norm_squared());
                     }
                 }
             }
@@ -1038,21 +1044,25 @@ impl DemWorld {
                         }
                     }
                 }
-                b.force = f + g * b.mass;
+                let force = f + g * b.mass;
+                b.force = force;
                 b.torque = t;
                 if !integrate {
                     continue;
                 }
+                // Locals, stored once (see phase A).
+                let (mut v, mut l) = (b.v, b.l);
                 if verlet {
-                    b.v += b.force * (0.5 * dt * b.inv_mass);
-                    b.l += b.torque * (0.5 * dt);
+                    v += force * (0.5 * dt * b.inv_mass);
+                    l += t * (0.5 * dt);
                 } else {
-                    b.v += b.force * (dt * b.inv_mass);
-                    b.l += b.torque * dt;
-                    b.x += b.v * dt;
-                    b.q = crate::dynamics::rotate_body(&b.q, &b.inv_inertia, &b.l, dt, b.isotropic);
+                    v += force * (dt * b.inv_mass);
+                    l += t * dt;
+                    b.x += v * dt;
+                    b.q = crate::dynamics::rotate_body(&b.q, &b.inv_inertia, &l, dt, b.isotropic);
                 }
-                b.w = body_omega(b);
+                b.w = omega_of(b, &b.q, &l);
+                (b.v, b.l) = (v, l);
             }
         };
         map_parts(self.team.as_ref(), parts, work);
