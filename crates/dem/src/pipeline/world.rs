@@ -290,7 +290,11 @@ pub struct DemWorld {
     /// balances the contact phase between threads.
     row_cost: Vec<u32>,
     wall_contacts: WallStore,
-    kin_loads: Vec<(Vec3, Vec3)>,
+    /// Loads on the kinematic bodies from the last step's wall contacts, summed in sphere order on
+    /// first request (most steps of a run never ask, and the sum reads every thread's contacts).
+    kin_loads: std::sync::OnceLock<Vec<(Vec3, Vec3)>>,
+    /// Reference points of the kinematic bodies at the end of the last step (the torque arms).
+    load_ref: Vec<Vec3>,
     /// Per sphere (CSR), the walls to test: fixed walls within r + skin at the last list build;
     /// walls that move are always tested.
     wall_cand_start: Vec<u32>,
@@ -329,7 +333,8 @@ impl DemWorld {
             sphere_acc: Vec::new(),
             row_cost: Vec::new(),
             wall_contacts: WallStore::default(),
-            kin_loads: Vec::new(),
+            kin_loads: std::sync::OnceLock::new(),
+            load_ref: Vec::new(),
             wall_cand_start: vec![0],
             wall_cand: Vec::new(),
             skin: 0.0,
@@ -386,7 +391,7 @@ impl DemWorld {
         let mut k = k;
         k.update(self.time);
         self.kinematic.push(k);
-        self.kin_loads.push((Vec3::zeros(), Vec3::zeros()));
+        self.kin_loads = std::sync::OnceLock::new();
         self.kinematic.len() - 1
     }
 
@@ -448,7 +453,7 @@ impl DemWorld {
     /// Force (N) and torque about its reference point (N·m) the kinematic body received from the
     /// spheres in the last step.
     pub fn kinematic_load(&self, id: KinematicId) -> (Vec3, Vec3) {
-        self.kin_loads[id]
+        self.kin_loads.get_or_init(|| self.compute_kinematic_loads())[id]
     }
 
     /// Adds a body and returns its id.
@@ -623,7 +628,9 @@ impl DemWorld {
         let t3 = Instant::now();
         self.phase_c(dt, true);
         let t4 = Instant::now();
-        self.accumulate_kinematic_loads();
+        self.kin_loads = std::sync::OnceLock::new();
+        self.load_ref.clear();
+        self.load_ref.extend(self.kinematic.iter().map(|k| k.position));
         self.time = t_new;
         self.steps += 1;
         obs.after_step(&StepView { world: self });
@@ -1135,18 +1142,17 @@ impl DemWorld {
         }
     }
 
-    fn accumulate_kinematic_loads(&mut self) {
-        for l in &mut self.kin_loads {
-            *l = (Vec3::zeros(), Vec3::zeros());
-        }
+    fn compute_kinematic_loads(&self) -> Vec<(Vec3, Vec3)> {
+        let mut loads = vec![(Vec3::zeros(), Vec3::zeros()); self.kinematic.len()];
         for c in self.wall_contacts.iter() {
             let w = &self.walls[c.wall as usize];
-            let k = &self.kinematic[w.body];
+            let x = self.load_ref.get(w.body).copied().unwrap_or(self.kinematic[w.body].position);
             let f = -c.force;
-            let load = &mut self.kin_loads[w.body];
+            let load = &mut loads[w.body];
             load.0 += f;
-            load.1 += (c.point - k.position).cross(&f) + c.wall_torque;
+            load.1 += (c.point - x).cross(&f) + c.wall_torque;
         }
+        loads
     }
 
     /// Removes every body for which `remove` returns true, keeping the order of the others and the
@@ -1157,6 +1163,8 @@ impl DemWorld {
         if keep.iter().all(|&k| k) {
             return Vec::new();
         }
+        // The last step's loads include the contacts of the bodies about to go: fix them now.
+        self.kin_loads.get_or_init(|| self.compute_kinematic_loads());
         let removed: Vec<BodyState> = states.iter().zip(&keep).filter(|(_, k)| !**k).map(|(s, _)| *s).collect();
         let mut map: Vec<Option<u32>> = vec![None; self.kin.len()];
         let mut bodies = Vec::with_capacity(self.bodies.len());
