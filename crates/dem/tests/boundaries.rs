@@ -148,6 +148,9 @@ fn externally_driven_plate_receives_the_load() {
         );
         w.step();
     }
+    // The load is the last step's, about the plate's pose in that step: moving the plate for the
+    // next step before asking must not change it (the moment arm would become −0.4 m).
+    w.set_kinematic_state(k, Vec3::new(0.5, 0.0, 1.0), Quat::identity(), Vec3::zeros(), Vec3::zeros());
     let (f, tq) = w.kinematic_load(k);
     let weight = w.body_state_at(0).mass * 9.81;
     assert!((-f.z / weight - 1.0).abs() < 1e-3, "load {f} vs weight {weight}");
