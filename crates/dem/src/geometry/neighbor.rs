@@ -218,56 +218,41 @@ impl NeighborList {
         out
     }
 
-    /// The list after renumbering the spheres by the permutation `map[old] = new`. A pair whose order
-    /// flips (new i > new j) has its value passed through `flip` (a history seen from the other side).
-    pub(crate) fn permute<T: Copy>(&self, map: &[u32], vals: &[T], flip: impl Fn(T) -> T) -> (Self, Vec<T>) {
-        let n = map.len();
+    /// The list after renumbering the spheres (`map[old] = Some(new)`, `None` for a removed sphere;
+    /// `n_new` spheres remain). Values move with their pairs; a pair whose order flips (new i > new j)
+    /// has its value passed through `flip` (a history seen from the other side).
+    pub(crate) fn renumber<T: Copy>(
+        &self,
+        map: &[Option<u32>],
+        n_new: usize,
+        vals: &[T],
+        flip: impl Fn(T) -> T,
+    ) -> (Self, Vec<T>) {
         let mut triples: Vec<(u32, u32, T)> = Vec::with_capacity(self.len());
         for i in 0..self.row_start.len().saturating_sub(1) {
+            let Some(a) = map[i] else { continue };
             for k in self.row(i) {
-                let (a, b) = (map[i], map[self.cols[k] as usize]);
-                triples.push(if a < b { (a, b, vals[k]) } else { (b, a, flip(vals[k])) });
+                if let Some(b) = map[self.cols[k] as usize] {
+                    triples.push(if a < b { (a, b, vals[k]) } else { (b, a, flip(vals[k])) });
+                }
             }
         }
         triples.sort_unstable_by_key(|t| (t.0, t.1));
-        let mut counts = vec![0u32; n];
+        let mut counts = vec![0u32; n_new];
         for t in &triples {
             counts[t.0 as usize] += 1;
         }
         let cols = triples.iter().map(|t| t.1).collect();
         let out_vals = triples.iter().map(|t| t.2).collect();
-        let mut ref_pos = vec![Vec3::zeros(); n];
-        for (old, &new) in map.iter().enumerate() {
-            if old < self.ref_pos.len() {
-                ref_pos[new as usize] = self.ref_pos[old];
+        // A list never built has no reference positions; its owner rebuilds it before use anyway.
+        let mut ref_pos = vec![Vec3::zeros(); n_new];
+        for (old, new) in map.iter().enumerate() {
+            if let (Some(new), Some(p)) = (new, self.ref_pos.get(old)) {
+                ref_pos[*new as usize] = *p;
             }
         }
         let mut list = Self::assemble(vec![(counts, cols)], &ref_pos, self.builds);
         list.ref_pos = ref_pos;
-        (list, out_vals)
-    }
-
-    /// The list after removing spheres: `map[old] = Some(new)` (monotonic). Values move with their pairs.
-    pub(crate) fn remap<T: Copy>(&self, map: &[Option<u32>], vals: &[T], new_pos: &[Vec3]) -> (Self, Vec<T>) {
-        let n_new = new_pos.len();
-        let mut counts = vec![0u32; n_new];
-        let mut cols = Vec::with_capacity(self.len());
-        let mut out_vals = Vec::with_capacity(self.len());
-        for i in 0..self.row_start.len().saturating_sub(1) {
-            let Some(ni) = map[i] else { continue };
-            for k in self.row(i) {
-                if let Some(nj) = map[self.cols[k] as usize] {
-                    cols.push(nj);
-                    out_vals.push(vals[k]);
-                    counts[ni as usize] += 1;
-                }
-            }
-        }
-        let mut list = Self::assemble(vec![(counts, cols)], new_pos, self.builds);
-        // A list never built has no reference positions: the next step rebuilds it anyway.
-        if self.ref_pos.len() == map.len() {
-            list.ref_pos = map.iter().zip(&self.ref_pos).filter(|(m, _)| m.is_some()).map(|(_, p)| *p).collect();
-        }
         (list, out_vals)
     }
 }

@@ -745,41 +745,58 @@ impl DemWorld {
         if keys.iter().enumerate().all(|(k, e)| e.1 as usize == k) {
             return;
         }
-        let mut sphere_map = vec![0u32; self.kin.len()];
-        let mut bodies = Vec::with_capacity(nb);
+        self.reorder_bodies(keys.iter().map(|e| e.1 as usize));
+    }
+
+    /// Rebuilds the body, sphere and wall-contact arrays with the bodies `order` (old indices, each at
+    /// most once; bodies not listed are dropped) and renumbers the pair list and its histories to
+    /// match. The pair results are reset as after a list build.
+    fn reorder_bodies(&mut self, order: impl Iterator<Item = usize>) {
+        let mut map: Vec<Option<u32>> = vec![None; self.kin.len()];
+        let mut bodies = Vec::with_capacity(self.bodies.len());
         let mut kin = Vec::with_capacity(self.kin.len());
         let mut offsets = Vec::with_capacity(self.kin.len());
         let mut wall_start = Vec::with_capacity(self.kin.len() + 1);
         wall_start.push(0u32);
         let mut wall_contacts = Vec::with_capacity(self.wall_contacts.len());
-        for &(_, old) in &keys {
-            let b = &self.bodies[old as usize];
-            let mut nb_ = b.clone();
-            nb_.first = kin.len() as u32;
+        for old in order {
+            let b = &self.bodies[old];
+            let mut nb = b.clone();
+            nb.first = kin.len() as u32;
             for s in b.first as usize..(b.first + b.count) as usize {
                 let new_s = kin.len() as u32;
-                sphere_map[s] = new_s;
+                map[s] = Some(new_s);
                 let mut sk = self.kin[s];
                 sk.body = bodies.len() as u32;
                 kin.push(sk);
                 offsets.push(self.offsets[s]);
                 for c in self.wall_contacts.of_sphere(s) {
-                    let mut c = *c;
-                    c.sphere = new_s;
-                    wall_contacts.push(c);
+                    wall_contacts.push(WallContact { sphere: new_s, ..*c });
                 }
                 wall_start.push(wall_contacts.len() as u32);
             }
-            bodies.push(nb_);
+            bodies.push(nb);
         }
         let flip = |h: ContactHistory| ContactHistory { xi: -h.xi, roll: -h.roll };
-        let (list, hist) = self.nlist.permute(&sphere_map, &self.pair_hist, flip);
+        let (list, hist) = self.nlist.renumber(&map, kin.len(), &self.pair_hist, flip);
         self.nlist = list;
         self.pair_hist = hist;
+        self.reset_pair_out();
         self.bodies = bodies;
         self.kin = kin;
         self.offsets = offsets;
         self.wall_contacts = WallStore::single(wall_start, wall_contacts);
+    }
+
+    /// Fresh pair results for the current list. Phase B clears a pair's history only when it was
+    /// active (its contact just opened), so a pair that arrives with a history counts as active until
+    /// it is evaluated.
+    fn reset_pair_out(&mut self) {
+        self.pair_out = self
+            .pair_hist
+            .iter()
+            .map(|h| PairOut { active: *h != ContactHistory::default(), ..PairOut::default() })
+            .collect();
     }
 
     fn rebuild(&mut self) {
@@ -797,13 +814,7 @@ impl DemWorld {
         let list = NeighborList::assemble(blocks, &pos, self.nlist.builds + 1);
         self.pair_hist = list.transfer(&self.nlist, &self.pair_hist);
         self.nlist = list;
-        // Phase B clears a pair's history only when it was active (its contact just opened), so a pair
-        // that arrives with a history must count as active until it is evaluated.
-        self.pair_out = self
-            .pair_hist
-            .iter()
-            .map(|h| PairOut { active: *h != ContactHistory::default(), ..PairOut::default() })
-            .collect();
+        self.reset_pair_out();
         self.needs_rebuild = false;
         // Wall candidates: a fixed wall can only come within reach of a sphere that moved skin/2.
         let mut start = Vec::with_capacity(self.kin.len() + 1);
@@ -1166,44 +1177,8 @@ impl DemWorld {
         // The last step's loads include the contacts of the bodies about to go: fix them now.
         self.kin_loads.get_or_init(|| self.compute_kinematic_loads());
         let removed: Vec<BodyState> = states.iter().zip(&keep).filter(|(_, k)| !**k).map(|(s, _)| *s).collect();
-        let mut map: Vec<Option<u32>> = vec![None; self.kin.len()];
-        let mut bodies = Vec::with_capacity(self.bodies.len());
-        let mut kin = Vec::with_capacity(self.kin.len());
-        let mut offsets = Vec::with_capacity(self.kin.len());
-        let mut wall_start = vec![0u32];
-        let mut wall_contacts = Vec::with_capacity(self.wall_contacts.len());
-        for (b, &k) in self.bodies.iter().zip(&keep) {
-            if !k {
-                continue;
-            }
-            let mut nb = b.clone();
-            let new_body = bodies.len() as u32;
-            nb.first = kin.len() as u32;
-            for s in b.first as usize..(b.first + b.count) as usize {
-                map[s] = Some(kin.len() as u32);
-                let mut sk = self.kin[s];
-                sk.body = new_body;
-                for c in self.wall_contacts.of_sphere(s) {
-                    let mut c = *c;
-                    c.sphere = kin.len() as u32;
-                    wall_contacts.push(c);
-                }
-                wall_start.push(wall_contacts.len() as u32);
-                kin.push(sk);
-                offsets.push(self.offsets[s]);
-            }
-            bodies.push(nb);
-        }
-        let new_pos: Vec<Vec3> = kin.iter().map(|s: &SphereKin| s.x).collect();
-        let (list, hist) = self.nlist.remap(&map, &self.pair_hist, &new_pos);
-        let (_, outs) = self.nlist.remap(&map, &self.pair_out, &new_pos);
-        self.nlist = list;
-        self.pair_hist = hist;
-        self.pair_out = outs;
-        self.bodies = bodies;
-        self.kin = kin;
-        self.offsets = offsets;
-        self.wall_contacts = WallStore::single(wall_start, wall_contacts);
+        let kept: Vec<usize> = (0..keep.len()).filter(|&k| keep[k]).collect();
+        self.reorder_bodies(kept.into_iter());
         self.needs_rebuild = true;
         removed
     }
