@@ -9,7 +9,7 @@ use crate::math::{Real, Vec3};
 /// What a contact is between.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ContactKind {
-    /// Two spheres of different bodies: sphere indices and their bodies.
+    /// Two spheres of different bodies.
     Pair {
         /// First body.
         body_i: BodyId,
