@@ -8,6 +8,7 @@ mod output;
 mod progress;
 mod repose;
 mod sweep;
+mod twin;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -39,6 +40,10 @@ enum Verb {
     /// The paper's section 3.3 analyses of a recorded fill run: velocity fields, trajectories, one
     /// billet's velocity and force.
     Analyze(analyze::Args),
+    /// The twin: the DEM seed meter, the hydraulic chain drive, the Hall sensor and the speed controller
+    /// on one clock, at a setpoint or replaying a speed profile; a simulated trial folder (fills, hall,
+    /// drive, row, profile), summary.json, drive.svg.
+    Twin(twin::Args),
 }
 
 fn main() -> ExitCode {
@@ -50,6 +55,7 @@ fn main() -> ExitCode {
         Verb::Sweep(a) => sweep::run(a),
         Verb::Repose(a) => repose::run(a),
         Verb::Analyze(a) => analyze::run(a),
+        Verb::Twin(a) => twin::run(a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

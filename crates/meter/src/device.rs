@@ -279,6 +279,13 @@ impl Device {
         (a >= self.chain.centre_distance_m && b < 0.0) || p.z < -1.0 || p.x.abs() > 2.0 * self.half_width_m + 1.0
     }
 
+    /// Whether a billet centre (m) has gone over the top into the seeding channel (the part of
+    /// [`Device::thrown_out`] that delivers a billet to the row, not a billet fallen out of the device).
+    pub fn discharged(&self, p: &Vec3) -> bool {
+        let (a, b) = self.chain.plane_coords(p);
+        a >= self.chain.centre_distance_m && b < 0.0
+    }
+
     /// Axis-aligned region (m) into which new billets are generated: the upper part of the box, clear
     /// of the chain and its bars at every chain angle.
     pub fn insertion_region(&self) -> canetwin_dem::math::Aabb {

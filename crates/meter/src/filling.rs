@@ -108,6 +108,7 @@ pub struct SeedFilling {
     next_record_s: Real,
     next_progress_s: Real,
     next_series_s: Real,
+    discharged: Vec<Real>,
 }
 
 /// Steps between housekeeping passes (removal of thrown billets, box count, feed): 1 ms at 40 µs.
@@ -165,12 +166,24 @@ impl SeedFilling {
             next_record_s: 0.0,
             next_progress_s: 0.0,
             next_series_s: 0.0,
+            discharged: Vec::new(),
         })
     }
 
     /// Billets in the box at the last housekeeping pass.
     pub fn box_remaining(&self) -> u32 {
         self.box_remaining
+    }
+
+    /// Takes the times (s) at which billets left over the top into the seeding channel since the last call
+    /// (found at the housekeeping passes, every 25 steps: 1 ms at 40 µs).
+    pub fn take_discharged(&mut self) -> Vec<Real> {
+        std::mem::take(&mut self.discharged)
+    }
+
+    /// Sum over the steps so far of the spheres in the world (the DEM's cost measure).
+    pub fn sphere_steps(&self) -> u64 {
+        self.sphere_steps
     }
 
     /// The chain state of the last step.
@@ -209,6 +222,8 @@ impl SeedFilling {
         if (0..n).any(|k| dev.thrown_out(&self.world.body_state_at(k).position)) {
             let removed = self.world.remove_bodies_where(|s| dev.thrown_out(&s.position));
             self.thrown += removed.len() as u32;
+            let t = self.world.time();
+            self.discharged.extend(removed.iter().filter(|s| self.device.discharged(&s.position)).map(|_| t));
         }
         let dev = &self.device;
         self.box_remaining =

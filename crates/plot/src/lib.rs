@@ -322,6 +322,46 @@ pub fn write_png(chart: &Chart, path: &Path) -> Result<(), PlotError> {
     write_file(path, &png)
 }
 
+/// Writes `charts` stacked top to bottom in one SVG file at `path` (atomically): panels of one figure that
+/// share the time axis, each with its own y axis. The figure is as wide as the widest chart and as high as
+/// all together; each chart keeps its own title, labels and ranges.
+pub fn write_stack_svg(charts: &[Chart], path: &Path) -> Result<(), PlotError> {
+    let (w, h, plans) = stack_plan(charts).map_err(|e| e.at(path))?;
+    let svg = render_svg(w, h, |root| draw_stack(root, charts, &plans)).map_err(|e| e.at(path))?;
+    write_file(path, svg.as_bytes())
+}
+
+/// Writes `charts` stacked top to bottom in one PNG file at `path` (atomically); see [`write_stack_svg`].
+pub fn write_stack_png(charts: &[Chart], path: &Path) -> Result<(), PlotError> {
+    let (w, h, plans) = stack_plan(charts).map_err(|e| e.at(path))?;
+    let png = render_png(w, h, |root| draw_stack(root, charts, &plans)).map_err(|e| e.at(path))?;
+    write_file(path, &png)
+}
+
+fn stack_plan(charts: &[Chart]) -> Result<(u32, u32, Vec<ChartPlan>), Fail> {
+    if charts.is_empty() {
+        return Err(Fail::Invalid("a stack needs at least one chart".into()));
+    }
+    let plans = charts.iter().map(ChartPlan::new).collect::<Result<Vec<_>, _>>()?;
+    let w = charts.iter().map(|c| c.width).max().unwrap_or(0);
+    let h = charts.iter().map(|c| c.height).fold(0u32, u32::saturating_add);
+    Ok((w, h, plans))
+}
+
+fn draw_stack<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, charts: &[Chart], plans: &[ChartPlan]) -> Result<(), Fail> {
+    let mut rest = root.clone();
+    for (k, (c, p)) in charts.iter().zip(plans).enumerate() {
+        if k + 1 == charts.len() {
+            draw_chart(&rest, c, p)?;
+        } else {
+            let (top, bottom) = rest.split_vertically(c.height);
+            draw_chart(&top, c, p)?;
+            rest = bottom;
+        }
+    }
+    Ok(())
+}
+
 /// Writes the quiver plot `q` as an SVG file at `path` (atomically; see the [crate docs](crate)).
 pub fn write_quiver_svg(q: &Quiver, path: &Path) -> Result<(), PlotError> {
     let rect = quiver_ranges(q).map_err(|e| e.at(path))?;

@@ -1,0 +1,378 @@
+//! `canetwin twin`: the co-simulation of the seed meter (DEM), the hydraulic chain drive, the Hall sensor
+//! and the speed controller; a simulated trial folder, summary.json and drive.svg.
+
+use crate::fill::sha256_hex;
+use crate::output::{ensure_dir, write_json};
+use crate::progress;
+use anyhow::{Context, Result, bail};
+use canetwin_meter::config::{FeedMode, ScenarioConfig};
+use canetwin_plot::{Chart, Series, SeriesKind};
+use canetwin_twin::config::{Fidelity, TwinConfig};
+use canetwin_twin::cosim::{ChainMode, DriveSample, TwinOutcome, TwinSink};
+use canetwin_twin::profile::{SpeedUnit, TimeFormat};
+use canetwin_twin::setup::Prepared;
+use serde_json::json;
+use std::path::{Path, PathBuf};
+
+/// Arguments of `canetwin twin`.
+#[derive(clap::Args, Clone)]
+pub struct Args {
+    /// Twin configuration (TOML); default: the embedded config/twin.toml.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Chain angle θ from the horizontal (degrees, 90–135); overrides the meter's [chain] angle_deg.
+    #[arg(long)]
+    pub angle: Option<f64>,
+    /// Billets generated into the box; overrides the meter's [billets] count.
+    #[arg(long)]
+    pub billets: Option<u32>,
+    /// Random seed (billets and Hall jitter); overrides the meter's [simulation] seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Simulated time (s); overrides [twin] duration_s.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Speed profile to replay (CSV: time and rpm or ground speed, optional state); see --time-column etc.
+    #[arg(long)]
+    pub profile: Option<PathBuf>,
+    /// Profile: the time column (default [profile] time_column, `t_s`).
+    #[arg(long = "time-column")]
+    pub time_column: Option<String>,
+    /// Profile: the time format, `seconds` or `datetime` (YYYY-MM-DD HH:MM:SS).
+    #[arg(long = "time-format", value_parser = ["seconds", "datetime"])]
+    pub time_format: Option<String>,
+    /// Profile: the speed column (default: whichever of rpm, ground_speed_kmh, ground_speed_mps it has).
+    #[arg(long = "speed-column")]
+    pub speed_column: Option<String>,
+    /// Profile: the unit of --speed-column: `rpm`, `kmh` or `mps`.
+    #[arg(long = "speed-unit", value_parser = ["rpm", "kmh", "mps"])]
+    pub speed_unit: Option<String>,
+    /// Profile: the state column (default `state` if present).
+    #[arg(long = "state-column")]
+    pub state_column: Option<String>,
+    /// Profile: the state in which the meter runs (default `W`).
+    #[arg(long = "active-state")]
+    pub active_state: Option<String>,
+    /// Profile: start the replay this far into the profile (s), to replay a slice.
+    #[arg(long = "profile-offset")]
+    pub profile_offset: Option<f64>,
+    /// Chain rpm per km/h of ground speed (ground-speed profiles; default 13.85).
+    #[arg(long = "ratio-rpm-per-kmh")]
+    pub ratio_rpm_per_kmh: Option<f64>,
+    /// Target billets per metre of row: the controller sets the chain from ground speed.
+    #[arg(long = "planting-rate")]
+    pub planting_rate: Option<f64>,
+    /// Constant chain setpoint (rpm) without a profile; overrides [twin] setpoint_rpm.
+    #[arg(long)]
+    pub setpoint: Option<f64>,
+    /// Impose the demanded speed on the wheel (open loop) instead of following it through the controller.
+    #[arg(long = "open-loop")]
+    pub open_loop: bool,
+    /// The controller: `builtin` (the firmware-style PI of crates/control).
+    #[arg(long, default_value = "builtin", value_parser = ["builtin"])]
+    pub controller: String,
+    /// Fill side: `dem` (the DEM seed meter) or `empty` (no billets: the drive and controller alone).
+    #[arg(long, value_parser = ["dem", "empty"])]
+    pub fidelity: Option<String>,
+    /// Keep the box supplied: top it up to this many billets (the meter's [feed] level mode, at up to
+    /// max(15, [feed] rate_per_s) billets/s).
+    #[arg(long = "feed-level")]
+    pub feed_level: Option<u32>,
+    /// Pace simulated time to the wall clock; lag and overruns are reported.
+    #[arg(long)]
+    pub realtime: bool,
+    /// Worker threads of the DEM; default: all cores.
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// No progress bar and no summary line.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Output folder: the trial (trial.toml, fills.csv, hall.csv, drive.csv, row.csv, profile.csv),
+    /// summary.json, drive.svg.
+    #[arg(long = "trial-out", default_value = "runs/twin")]
+    pub trial_out: PathBuf,
+}
+
+/// The twin's configuration with the command-line overrides, resolved.
+pub fn prepare(a: &Args) -> Result<Prepared> {
+    let mut l = match a.config.as_deref() {
+        Some(p) => TwinConfig::load(p)?,
+        None => TwinConfig::embedded(),
+    };
+    let c = &mut l.config;
+    if let Some(d) = a.duration {
+        c.twin.duration_s = d;
+    }
+    if let Some(f) = &a.fidelity {
+        c.twin.fidelity = if f == "dem" { Fidelity::Dem } else { Fidelity::Empty };
+    }
+    if a.open_loop {
+        c.twin.mode = ChainMode::Imposed;
+    }
+    if a.realtime {
+        c.twin.realtime = true;
+    }
+    if let Some(s) = a.setpoint {
+        c.twin.setpoint_rpm = s;
+    }
+    if let Some(r) = a.ratio_rpm_per_kmh {
+        c.twin.ratio_rpm_per_kmh = r;
+    }
+    if let Some(r) = a.planting_rate {
+        c.twin.planting_rate_per_m = r;
+    }
+    let m = &mut c.profile.columns;
+    if let Some(v) = &a.time_column {
+        m.time_column = v.clone();
+    }
+    if let Some(v) = &a.time_format {
+        m.time_format = if v == "datetime" { TimeFormat::Datetime } else { TimeFormat::Seconds };
+    }
+    if let Some(v) = &a.speed_column {
+        m.speed_column = v.clone();
+    }
+    if let Some(v) = &a.speed_unit {
+        m.speed_unit = match v.as_str() {
+            "kmh" => SpeedUnit::Kmh,
+            "mps" => SpeedUnit::Mps,
+            _ => SpeedUnit::Rpm,
+        };
+    }
+    if let Some(v) = &a.state_column {
+        m.state_column = v.clone();
+    }
+    if let Some(v) = &a.active_state {
+        m.active_state = v.clone();
+    }
+    if let Some(o) = a.profile_offset {
+        c.profile.offset_s = o;
+    }
+    l.config.validate(&l.source).context("after the command-line overrides")?;
+    let mut meter = l.config.meter(&l.source)?;
+    let mc = &mut meter.config;
+    if let Some(angle) = a.angle {
+        if !(90.0..=135.0).contains(&angle) {
+            bail!("--angle must be in [90, 135] degrees (got {angle})");
+        }
+        mc.chain.angle_deg = angle;
+    }
+    if let Some(b) = a.billets {
+        mc.billets.count = b;
+    }
+    if let Some(s) = a.seed {
+        mc.simulation.seed = s;
+    }
+    if let Some(n) = a.feed_level {
+        mc.feed.mode = FeedMode::Level;
+        mc.feed.level = n;
+        // The meter takes up to ~10 billets/s at 90 rpm; the supply must keep up.
+        mc.feed.rate_per_s = mc.feed.rate_per_s.max(15.0);
+    }
+    // The DEM runs as long as the twin.
+    mc.simulation.end_time_s = l.config.twin.duration_s;
+    meter.config.validate(&meter.source).context("the seed meter's configuration after the overrides")?;
+    Ok(Prepared::new(l, meter, a.profile.as_deref())?)
+}
+
+/// Progress bar and Ctrl-C.
+struct Progress {
+    pb: indicatif::ProgressBar,
+    bars: usize,
+}
+
+impl TwinSink for Progress {
+    fn fill(&mut self, _e: &canetwin_meter::counter::FillEvent, _open: bool) {
+        self.bars += 1;
+    }
+    fn progress(&mut self, t_s: f64, _end_s: f64) -> bool {
+        self.pb.set_position((t_s * 10.0).round() as u64);
+        self.pb.set_message(format!("{} bars", self.bars));
+        !progress::interrupted()
+    }
+}
+
+/// Runs the verb.
+pub fn run(a: Args) -> Result<()> {
+    let p = prepare(&a)?;
+    let out = &a.trial_out;
+    ensure_dir(out)?;
+    let pool = progress::rayon_pool(a.threads)?;
+    let threads = pool.current_num_threads();
+    progress::install_stop_handler();
+    let end = p.twin.config.twin.duration_s;
+    let pb = progress::bar((end * 10.0).round() as u64, a.quiet, "twin", "ds");
+    let mut controller = p.builtin_controller();
+    let mut sink = Progress { pb: pb.clone(), bars: 0 };
+    let o = pool.install(|| p.run(&mut controller, &mut sink))?;
+    pb.finish_and_clear();
+    write_outputs(&p, &o, out, threads)?;
+    if !a.quiet {
+        let r = p.row_stats(&o);
+        let rates = canetwin_meter::counter::Rates::from_counts(o.fills.iter().map(|e| e.count));
+        let track = tracking(&p, &o);
+        eprintln!(
+            "twin: {:.1} s simulated in {:.1} s (real-time factor {:.2}); {} bars, Sq {:.1} % Se {:.1} % Sm {:.1} %; \
+             speed error {:.2} % rms in steady running; row {:.2} billets/m, CV {:.2}, gaps {} doubles {}; {}",
+            o.sim_time_s,
+            o.wall_time_s,
+            o.sim_time_s / o.wall_time_s,
+            rates.bars,
+            100.0 * rates.sq.value,
+            100.0 * rates.se.value,
+            100.0 * rates.sm.value,
+            100.0 * track.rms_rel,
+            r.billets_per_m,
+            r.spacing_cv,
+            r.gaps,
+            r.doubles,
+            out.display()
+        );
+        if o.interrupted {
+            eprintln!("twin: interrupted at t = {:.2} s; what was computed is written", o.sim_time_s);
+        }
+    }
+    Ok(())
+}
+
+/// How well the wheel followed the demand while running steadily: samples where the ramped setpoint
+/// has held for at least 1 s (the loop has settled), the meter is active and the setpoint is above 5 rpm.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct Tracking {
+    /// Samples used.
+    pub samples: usize,
+    /// RMS of (true − setpoint) / setpoint.
+    pub rms_rel: f64,
+    /// Largest |true − setpoint| / setpoint.
+    pub max_rel: f64,
+    /// Mean (true − setpoint) / setpoint.
+    pub mean_rel: f64,
+    /// Largest |estimated − true| / true.
+    pub estimate_max_rel: f64,
+}
+
+/// Tracking statistics of a run.
+pub fn tracking(_p: &Prepared, o: &TwinOutcome) -> Tracking {
+    let d = &o.drive;
+    let mut last_change = f64::NEG_INFINITY;
+    let mut prev = f64::NAN;
+    let mut errs = Vec::new();
+    let mut est_max: f64 = 0.0;
+    for s in d {
+        if (s.setpoint_rpm - prev).abs() > 0.01 * s.setpoint_rpm.abs().max(1.0) {
+            last_change = s.t_s;
+        }
+        prev = s.setpoint_rpm;
+        if s.setpoint_rpm > 5.0 && s.t_s - last_change >= 1.0 {
+            errs.push((s.true_rpm - s.setpoint_rpm) / s.setpoint_rpm);
+            if s.true_rpm > 1.0 {
+                est_max = est_max.max(((s.estimated_rpm - s.true_rpm) / s.true_rpm).abs());
+            }
+        }
+    }
+    let n = errs.len();
+    if n == 0 {
+        return Tracking::default();
+    }
+    Tracking {
+        samples: n,
+        rms_rel: (errs.iter().map(|e| e * e).sum::<f64>() / n as f64).sqrt(),
+        max_rel: errs.iter().fold(0.0f64, |m, e| m.max(e.abs())),
+        mean_rel: errs.iter().sum::<f64>() / n as f64,
+        estimate_max_rel: est_max,
+    }
+}
+
+fn series(d: &[DriveSample], f: impl Fn(&DriveSample) -> f64) -> Vec<(f64, f64)> {
+    // At most ~4000 points per series keeps the SVG light.
+    let step = (d.len() / 4000).max(1);
+    d.iter().step_by(step).map(|s| (s.t_s, f(s))).filter(|p| p.1.is_finite()).collect()
+}
+
+/// drive.svg: speeds, pressure and load torque over time.
+fn drive_plot(o: &TwinOutcome, path: &Path) -> Result<()> {
+    let d = &o.drive;
+    let mut speed = Chart::new("Chain drive wheel speed", "time (s)", "rpm");
+    speed.series.push(Series::new("setpoint (after the ramp)", SeriesKind::Line, series(d, |s| s.setpoint_rpm)));
+    speed.series.push(Series::new("estimated (Hall sensor)", SeriesKind::Line, series(d, |s| s.estimated_rpm)));
+    speed.series.push(Series::new("true", SeriesKind::Line, series(d, |s| s.true_rpm)));
+    let mut pressure = Chart::new("Line pressure", "time (s)", "MPa");
+    pressure.series.push(Series::new("pressure", SeriesKind::Line, series(d, |s| s.pressure_pa * 1e-6)));
+    let mut torque = Chart::new("Load torque on the motor (bars' load + chain friction)", "time (s)", "N·m");
+    torque.series.push(Series::new("load torque", SeriesKind::Line, series(d, |s| s.load_torque_nm)));
+    let mut charts = vec![speed];
+    if pressure.series[0].points.len() > 1 {
+        charts.push(pressure);
+    }
+    charts.push(torque);
+    for c in &mut charts {
+        c.height = 300;
+        c.x_range = Some((0.0, o.sim_time_s.max(1e-3)));
+    }
+    canetwin_plot::write_stack_svg(&charts, path)?;
+    Ok(())
+}
+
+/// Writes the trial folder, summary.json and drive.svg.
+pub fn write_outputs(p: &Prepared, o: &TwinOutcome, out: &Path, threads: usize) -> Result<()> {
+    let sha = sha256_hex(&p.twin.source.text);
+    let trial = p.trial(o, &sha);
+    trial.write(out)?;
+    let rates = canetwin_meter::counter::Rates::from_counts(o.fills.iter().map(|e| e.count));
+    let row = p.row_stats(o);
+    let c = &p.twin.config;
+    let m = &p.meter.config;
+    let profile = p.profile.as_ref().map(|pr| {
+        json!({
+            "path": pr.path,
+            "unit": pr.unit.to_string(),
+            "rows": pr.t_s.len(),
+            "duration_s": pr.duration_s(),
+            "gap_threshold_s": pr.gap_threshold_s,
+            "gaps": pr.gaps.len(),
+            "gap_time_s": pr.gap_time_s(),
+            "longest_gap_s": pr.gaps.iter().map(|g| g.duration_s()).fold(0.0, f64::max),
+            "duplicate_times": pr.duplicate_times,
+            "active_passes": pr.active_passes(),
+            "active_time_s": pr.active_time_s(),
+            "offset_s": c.profile.offset_s,
+        })
+    });
+    let summary = json!({
+        "angle_deg": m.chain.angle_deg,
+        "billets": m.billets.count,
+        "seed": m.simulation.seed,
+        "fidelity": c.twin.fidelity,
+        "mode": c.twin.mode,
+        "bars_counted": rates.bars,
+        "sq": rates.sq.value,
+        "se": rates.se.value,
+        "sm": rates.sm.value,
+        "count_histogram": rates.histogram,
+        "sq_ci95": [rates.sq.lo, rates.sq.hi],
+        "sim_time_s": o.sim_time_s,
+        "wall_time_s": o.wall_time_s,
+        "real_time_factor": o.sim_time_s / o.wall_time_s,
+        "sphere_steps_per_s": o.sphere_steps as f64 / o.wall_time_s,
+        "steps": o.steps,
+        "threads": threads,
+        "interrupted": o.interrupted,
+        "tracking": tracking(p, o),
+        "torque_identity_max_err_nm": o.torque_identity_max_err_nm,
+        "max_load_torque_nm": o.max_load_torque_nm,
+        "max_pressure_pa": o.max_pressure_pa,
+        "hall_edges": o.hall_s.len(),
+        "row": row,
+        "billets_in_flight_at_end": o.in_flight,
+        "ground_distance_m": o.ground_distance_m,
+        "pacing": o.pacing,
+        "profile": profile,
+        "config": p.twin.source.path,
+        "config_sha256": sha,
+        "meter_config": p.meter.source.path,
+        "meter_config_sha256": sha256_hex(&p.meter.source.text),
+        "version": env!("CARGO_PKG_VERSION"),
+    });
+    write_json(&out.join("summary.json"), &summary)?;
+    drive_plot(o, &out.join("drive.svg"))?;
+    Ok(())
+}
