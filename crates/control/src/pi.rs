@@ -4,8 +4,12 @@
 //!
 //! From valve command u to wheel speed the plant is, to first order, a gain behind the valve spool's lag:
 //! `K = Q_max / D = (10 L/min) / (50 cm³/rev) = 200 rpm` per unit command ([`PLANT_GAIN_RPM_PER_U`]) and
-//! `τ_v = 1 / (2π · 5 Hz) = 31.8 ms` ([`VALVE_TAU_S`]); the line and the inertia are faster or well damped at
-//! the defaults and are left out of the tuning.
+//! `τ_v = 1 / (2π · 5 Hz) = 31.8 ms` ([`VALVE_TAU_S`]). These defaults are tuned on that first-order model
+//! alone. The full plant of `spec/drive.md` also has the line's resonance (oil compressibility against the
+//! reflected inertia, `sqrt(β D_r² / (V J)) ≈ 71 rad/s` = 11 Hz, damping ratio ≈ 0.15), which a setpoint step
+//! through the feedforward rings hard; the twin (`config/twin.toml`) therefore ships a gentler tuning for the
+//! full plant: a 200 rpm/s setpoint ramp, `ki = 0.01`, `kp = 0.0003`, tracking gain 33 /s (see
+//! `canetwin_twin::linear` for the linearised model that includes the line).
 //! - `kp = ki · τ_v` puts the PI zero on the valve pole, so the open loop is `K ki / s` and the closed loop is
 //!   first order with `τ = 1 / (K ki)` ([`predicted_first_order_tau_s`]).
 //! - `ki = 0.03 /(rpm·s)` gives `τ ≈ 0.17 s` (a 10–90 % rise of 2.2 τ ≈ 0.37 s on load and sensor changes),

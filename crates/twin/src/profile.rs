@@ -453,8 +453,9 @@ mod tests {
         assert!(e.starts_with("p.csv:3: column `t_s`: `12.0` is not a date and time"), "{e}");
     }
 
-    /// The real field log (`shared/data/field/`): 11,582 rows, 3 h 16 min 34 s, 213 missing rows, 91
-    /// working passes, mean wheel speed 6.9 km/h while working (its README).
+    /// The real field log (`shared/data/field/`): 11,582 rows, 3 h 16 min 34 s, 213 missing rows, 2,483
+    /// working rows in 91 passes (its README). The mean wheel speed over the working rows is 6.550 km/h
+    /// (computed independently with Python's csv module); the README's "6.9 km/h" does not match the file.
     #[test]
     fn reads_the_field_log() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/field/tractor_ground_speed_1hz.csv");
@@ -467,6 +468,6 @@ mod tests {
         assert_eq!(missing, 213.0, "the README's 213 missing rows are the gaps' missing seconds");
         assert_eq!(p.active.iter().filter(|a| **a).count(), 2_483);
         assert_eq!(p.active_passes(), 91);
-        assert!((p.active_mean_speed() - 6.9).abs() < 0.05, "{}", p.active_mean_speed());
+        assert!((p.active_mean_speed() - 6.550_260).abs() < 1e-5, "{}", p.active_mean_speed());
     }
 }

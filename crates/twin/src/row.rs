@@ -98,26 +98,27 @@ mod tests {
         assert_eq!(s.quality_of_feed_index, 1.0);
     }
 
-    /// A hand-made row: spacings 0.3, 0.1 (double), 0.5 (gap), 0.3, 0.45 (single: 1.5 X_ref is still a
-    /// single), 0.15 (double: 0.5 X_ref is a multiple).
+    /// A hand-made row (X_ref = 0.25 m, dyadic numbers so that the class limits are exact): spacings 0.25,
+    /// 0.0625 (double), 0.5 (gap), 0.25, 0.375 (single: 1.5 X_ref is still a single), 0.125 (double:
+    /// 0.5 X_ref is a multiple).
     #[test]
     fn classes_by_iso_7256_1() {
-        let sp = [0.3, 0.1, 0.5, 0.3, 0.45, 0.15];
+        let sp = [0.25, 0.0625, 0.5, 0.25, 0.375, 0.125];
         let mut p = vec![1.0];
         for s in sp {
             p.push(p.last().unwrap() + s);
         }
         p.swap(2, 3); // landing order need not be position order
-        let s = row_stats(&p, 0.3);
+        let s = row_stats(&p, 0.25);
         assert_eq!((s.gaps, s.doubles, s.spacings), (1, 2, 6));
         assert!((s.miss_index - 1.0 / 6.0).abs() < 1e-12);
         assert!((s.multiple_index - 2.0 / 6.0).abs() < 1e-12);
         assert!((s.quality_of_feed_index - 0.5).abs() < 1e-12);
-        let singles = [0.3, 0.3, 0.45];
-        let m = 0.35;
+        let singles = [0.25, 0.25, 0.375];
+        let m = 0.875 / 3.0;
         let sd = (singles.iter().map(|x: &f64| (x - m).powi(2)).sum::<f64>() / 2.0).sqrt();
         assert!((s.precision_cv - sd / m).abs() < 1e-9);
-        assert!((s.length_m - 1.8).abs() < 1e-12);
+        assert_eq!(s.length_m, 1.5625);
     }
 
     #[test]
