@@ -43,7 +43,7 @@ enum Verb {
     /// The twin: the DEM seed meter, the hydraulic chain drive, the Hall sensor and the speed controller
     /// on one clock, at a setpoint or replaying a speed profile; a simulated trial folder (fills, hall,
     /// drive, row, profile), summary.json, drive.svg.
-    Twin(twin::Args),
+    Twin(Box<twin::Args>),
 }
 
 fn main() -> ExitCode {
@@ -55,7 +55,7 @@ fn main() -> ExitCode {
         Verb::Sweep(a) => sweep::run(a),
         Verb::Repose(a) => repose::run(a),
         Verb::Analyze(a) => analyze::run(a),
-        Verb::Twin(a) => twin::run(a),
+        Verb::Twin(a) => twin::run(*a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

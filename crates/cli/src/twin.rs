@@ -121,7 +121,7 @@ pub fn prepare(a: &Args) -> Result<Prepared> {
     if let Some(r) = a.planting_rate {
         c.twin.planting_rate_per_m = r;
     }
-    let m = &mut c.profile.columns;
+    let m = &mut c.profile;
     if let Some(v) = &a.time_column {
         m.time_column = v.clone();
     }
@@ -288,7 +288,7 @@ fn series(d: &[DriveSample], f: impl Fn(&DriveSample) -> f64) -> Vec<(f64, f64)>
     d.iter().step_by(step).map(|s| (s.t_s, f(s))).filter(|p| p.1.is_finite()).collect()
 }
 
-/// drive.svg: speeds, pressure and load torque over time.
+/// drive.svg (and drive.png): speeds, pressure and load torque over time.
 fn drive_plot(o: &TwinOutcome, path: &Path) -> Result<()> {
     let d = &o.drive;
     let mut speed = Chart::new("Chain drive wheel speed", "time (s)", "rpm");
@@ -309,6 +309,7 @@ fn drive_plot(o: &TwinOutcome, path: &Path) -> Result<()> {
         c.x_range = Some((0.0, o.sim_time_s.max(1e-3)));
     }
     canetwin_plot::write_stack_svg(&charts, path)?;
+    canetwin_plot::write_stack_png(&charts, &path.with_extension("png"))?;
     Ok(())
 }
 
@@ -335,6 +336,8 @@ pub fn write_outputs(p: &Prepared, o: &TwinOutcome, out: &Path, threads: usize) 
             "active_passes": pr.active_passes(),
             "active_time_s": pr.active_time_s(),
             "offset_s": c.profile.offset_s,
+            "gaps_in_replay": pr.gaps.iter().filter(|g| g.to_s > c.profile.offset_s
+                && g.from_s < c.profile.offset_s + (o.sim_time_s - c.twin.chain_start_s).max(0.0)).count(),
         })
     });
     let summary = json!({

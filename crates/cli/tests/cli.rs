@@ -117,3 +117,63 @@ fn bench_json_has_the_spec_fields() {
     let o = bin().args(["bench", "--threads", "0"]).output().unwrap();
     assert_ne!(o.status.code(), Some(0));
 }
+
+/// `canetwin twin` on the drive alone (fidelity `empty`, fast): a trial folder that reads back, the
+/// summary's keys, drive.svg; a replayed profile gives profile.csv and its gaps in the summary.
+#[test]
+fn twin_writes_a_trial_that_reads_back() {
+    let out = tmp("twin");
+    let prof = out.join("p.csv");
+    std::fs::write(&prof, "t_s,rpm\n0,60\n1,60\n2,90\n6,90\n7,0\n9,0\n").unwrap();
+    let o = bin()
+        .args(["twin", "--fidelity", "empty", "--duration", "6", "--quiet", "--trial-out"])
+        .arg(&out)
+        .arg("--profile")
+        .arg(&prof)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let t = canetwin_trial::Trial::read(&out).unwrap();
+    assert_eq!(t.meta.kind, canetwin_trial::TrialKind::Simulated);
+    assert_eq!(t.meta.device.hall_magnets, Some(12));
+    assert!(t.hall.as_ref().unwrap().len() > 20, "Hall edges");
+    let drive = t.drive.as_ref().unwrap();
+    assert_eq!(drive.len(), 600, "a drive row every 10 ms");
+    let p = t.profile.as_ref().unwrap();
+    assert_eq!(p.rows.first().unwrap().t_s, 4.0, "the profile on the twin's clock: it starts with the chain");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    for k in
+        ["sq", "se", "sm", "tracking", "row", "pacing", "torque_identity_max_err_nm", "profile", "real_time_factor"]
+    {
+        assert!(s.get(k).is_some(), "missing {k}");
+    }
+    assert_eq!(s["profile"]["gaps"], 2, "0-1 s and 2-6 s are longer than 1.5 x the median interval");
+    assert!(std::fs::read_to_string(out.join("drive.svg")).unwrap().contains("<svg"));
+}
+
+#[test]
+fn twin_rejects_bad_input_clearly() {
+    let out = tmp("twin-bad");
+    let bad = out.join("bad.csv");
+    std::fs::write(&bad, "t_s,rpm\n0,60\n1,fast\n").unwrap();
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (vec!["--angle".into(), "200".into()], "--angle"),
+        (vec!["--profile".into(), bad.display().to_string()], "bad.csv:3: column `rpm`"),
+        (vec!["--profile".into(), out.join("none.csv").display().to_string()], "none.csv"),
+        (vec!["--speed-unit".into(), "furlongs".into()], "furlongs"),
+        (vec!["--duration".into(), "-1".into()], "twin.duration_s"),
+    ];
+    for (args, want) in cases {
+        let o = bin()
+            .args(["twin", "--fidelity", "empty", "--quiet", "--trial-out"])
+            .arg(&out)
+            .args(&args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{args:?} should fail");
+        assert!(err.contains(want), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+    }
+}

@@ -348,7 +348,11 @@ fn stack_plan(charts: &[Chart]) -> Result<(u32, u32, Vec<ChartPlan>), Fail> {
     Ok((w, h, plans))
 }
 
-fn draw_stack<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, charts: &[Chart], plans: &[ChartPlan]) -> Result<(), Fail> {
+fn draw_stack<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    charts: &[Chart],
+    plans: &[ChartPlan],
+) -> Result<(), Fail> {
     let mut rest = root.clone();
     for (k, (c, p)) in charts.iter().zip(plans).enumerate() {
         if k + 1 == charts.len() {

@@ -1,7 +1,7 @@
 //! `config/twin.toml`: the co-simulation's configuration (the seed meter's own file is referenced).
 
 use crate::cosim::{ChainMode, Jam};
-use crate::profile::ColumnMap;
+use crate::profile::{ColumnMap, SpeedUnit, TimeFormat};
 use canetwin_dem::config::{ConfigError, Source};
 use canetwin_drive::DriveConfig;
 use canetwin_meter::config::{Loaded, ScenarioConfig, SeedFillingConfig};
@@ -155,20 +155,57 @@ impl Default for ControllerSection {
     }
 }
 
-/// `[profile]`: how a replayed profile (`--profile FILE`) is read and followed.
+/// `[profile]`: how a replayed profile (`--profile FILE`) is read and followed. Defaults read a
+/// trial-format `profile.csv`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ProfileSection {
-    /// Column mapping (defaults read a trial-format `profile.csv`).
-    #[serde(flatten)]
-    pub columns: ColumnMap,
+    /// Time column (default `t_s`).
+    pub time_column: String,
+    /// Its format (default `seconds`; or `datetime`, `YYYY-MM-DD HH:MM:SS`).
+    pub time_format: TimeFormat,
+    /// Speed column; empty (default): whichever of `rpm`, `ground_speed_kmh`, `ground_speed_mps` the file has.
+    pub speed_column: String,
+    /// Unit of a named speed column (default `rpm`; `kmh`, `mps`).
+    pub speed_unit: SpeedUnit,
+    /// State column; empty (default): `state` if the file has it, else every row is working.
+    pub state_column: String,
+    /// The state in which the meter runs (default `W`).
+    pub active_state: String,
+    /// Sampling intervals longer than this are gaps, held and reported (s; default 0 = 1.5 × the median).
+    pub gap_s: f64,
     /// Profile time at the chain start (s; default 0): replay a slice from here.
     pub offset_s: f64,
 }
 
 impl Default for ProfileSection {
     fn default() -> Self {
-        Self { columns: ColumnMap::default(), offset_s: 0.0 }
+        let m = ColumnMap::default();
+        Self {
+            time_column: m.time_column,
+            time_format: m.time_format,
+            speed_column: m.speed_column,
+            speed_unit: m.speed_unit,
+            state_column: m.state_column,
+            active_state: m.active_state,
+            gap_s: m.gap_s,
+            offset_s: 0.0,
+        }
+    }
+}
+
+impl ProfileSection {
+    /// The column mapping for [`crate::profile::SpeedProfile::read`].
+    pub fn columns(&self) -> ColumnMap {
+        ColumnMap {
+            time_column: self.time_column.clone(),
+            time_format: self.time_format,
+            speed_column: self.speed_column.clone(),
+            speed_unit: self.speed_unit,
+            state_column: self.state_column.clone(),
+            active_state: self.active_state.clone(),
+            gap_s: self.gap_s,
+        }
     }
 }
 
@@ -230,8 +267,8 @@ impl ScenarioConfig for TwinConfig {
         }
         check(src, nonneg(c.min_rpm), "controller.min_rpm", "must be >= 0")?;
         check(src, nonneg(self.profile.offset_s), "profile.offset_s", "must be >= 0")?;
-        check(src, nonneg(self.profile.columns.gap_s), "profile.gap_s", "must be >= 0 (0 = 1.5 x the median interval)")?;
-        check(src, !self.profile.columns.time_column.is_empty(), "profile.time_column", "must not be empty")?;
+        check(src, nonneg(self.profile.gap_s), "profile.gap_s", "must be >= 0 (0 = 1.5 x the median interval)")?;
+        check(src, !self.profile.time_column.is_empty(), "profile.time_column", "must not be empty")?;
         let j = &self.jam;
         check(src, j.at_s.is_finite(), "jam.at_s", "must be a number (negative: no jam)")?;
         check(src, pos(j.stiffness_n_per_m), "jam.stiffness_n_per_m", "must be > 0")?;

@@ -175,7 +175,7 @@ pub struct RunSettings {
 
 /// The wheel: the hydraulic plant, or a wheel turned at the imposed speed.
 enum Wheel {
-    Hydraulic(Plant),
+    Hydraulic(Box<Plant>),
     Imposed { theta: f64, omega: f64, travel_per_rad: f64 },
 }
 
@@ -229,7 +229,7 @@ impl<'a, M: MeterModel> Twin<'a, M> {
         settings: RunSettings,
     ) -> Self {
         let wheel = match settings.mode {
-            ChainMode::Closed => Wheel::Hydraulic(plant),
+            ChainMode::Closed => Wheel::Hydraulic(Box::new(plant)),
             ChainMode::Imposed => {
                 Wheel::Imposed { theta: 0.0, omega: 0.0, travel_per_rad: plant.params().mean_lever_m() }
             }
@@ -248,7 +248,10 @@ impl<'a, M: MeterModel> Twin<'a, M> {
         let timer_hz = self.hall.config().timer_hz as u32;
         let jam = self.settings.jam;
 
-        let mut out = TwinOutcome { pacing: Pacing { realtime: self.settings.realtime, ..Pacing::default() }, ..Default::default() };
+        let mut out = TwinOutcome {
+            pacing: Pacing { realtime: self.settings.realtime, ..Pacing::default() },
+            ..Default::default()
+        };
         let mut events = MeterEvents::default();
         let mut edges: Vec<HallEdge> = Vec::new();
         let mut frame_edges: Vec<u32> = Vec::new();
@@ -349,7 +352,7 @@ impl<'a, M: MeterModel> Twin<'a, M> {
             let open = self.meter.counting_open();
             for e in &events.fills {
                 sink.fill(e, open);
-                out.fills.push(e.clone());
+                out.fills.push(*e);
             }
             for &td in &events.discharged {
                 pending.push_back(td + self.settings.drop_delay_s);
@@ -385,7 +388,8 @@ impl<'a, M: MeterModel> Twin<'a, M> {
             Wheel::Hydraulic(p) => {
                 p.step(t, h, u, force);
                 let identity = p.lever_m() * force + p.chain_friction_nm();
-                out.torque_identity_max_err_nm = out.torque_identity_max_err_nm.max((p.load_torque_nm() - identity).abs());
+                out.torque_identity_max_err_nm =
+                    out.torque_identity_max_err_nm.max((p.load_torque_nm() - identity).abs());
                 out.max_load_torque_nm = out.max_load_torque_nm.max(p.load_torque_nm());
                 out.max_pressure_pa = out.max_pressure_pa.max(p.pressure_pa());
             }

@@ -8,7 +8,7 @@
 //! - [`profile`]: reading speed profiles with a column mapping, gaps, interpolation.
 //! - [`row`]: where the billets land, the row's spacing statistics (ISO 7256-1).
 //! - [`linear`]: the speed loop's linearised model and step-response metrics.
-//! - [`config`]: `config/twin.toml`.
+//! - [`config`]: the configuration, `config/twin.toml`.
 //! - [`setup`]: a twin assembled from the configuration; the trial folder of its outcome.
 //!
 //! Units are SI (s, m, m/s, Pa, N, N·m, rad) except where a name says otherwise (`_rpm`, `_kmh`).

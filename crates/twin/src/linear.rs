@@ -47,7 +47,8 @@ pub fn predicted_step(cfg: &TwinConfig, from_rpm: f64, to_rpm: f64, duration_s: 
     let p = &cfg.drive.plant;
     let c = &cfg.controller;
     let dr = p.displacement_m3_per_rad();
-    let (tv, qmax, cl) = (p.valve_time_constant_s(), p.valve_max_flow_m3_s, p.leakage_m3_per_s_pa * cfg.drive.faults.leakage_factor);
+    let (tv, qmax, cl) =
+        (p.valve_time_constant_s(), p.valve_max_flow_m3_s, p.leakage_m3_per_s_pa * cfg.drive.faults.leakage_factor);
     let (k_h, j) = (p.bulk_modulus_pa / p.line_volume_m3, p.inertia_kgm2);
     let b = p.viscous_nms_per_rad + p.chain_viscous_nms_per_rad;
     let t_const = p.coulomb_nm + p.chain_coulomb_nm;

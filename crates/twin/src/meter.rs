@@ -2,10 +2,10 @@
 //! surrogate fill model implements the same trait later.
 
 use canetwin_meter::chain::ChainState;
+use canetwin_meter::config::SeedFillingConfig;
 use canetwin_meter::counter::FillEvent;
 use canetwin_meter::device::DeviceError;
 use canetwin_meter::filling::{FillHooks, SeedFilling};
-use canetwin_meter::config::SeedFillingConfig;
 
 /// What the fill side produced in one step.
 #[derive(Clone, Debug, Default)]
@@ -57,7 +57,7 @@ pub struct DemMeter {
 struct Collect<'a>(&'a mut Vec<FillEvent>);
 impl FillHooks for Collect<'_> {
     fn fill(&mut self, event: &FillEvent) {
-        self.0.push(event.clone());
+        self.0.push(*event);
     }
 }
 

@@ -40,8 +40,7 @@ impl SpeedUnit {
 
 /// Which columns of the file hold what. Defaults read a trial-format `profile.csv`: `t_s` in seconds and
 /// whichever of `rpm`, `ground_speed_kmh`, `ground_speed_mps` the file has, with `state` if present.
-#[derive(Clone, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
-#[serde(deny_unknown_fields, default)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct ColumnMap {
     /// Time column (default `t_s`).
     pub time_column: String,
@@ -247,13 +246,16 @@ impl SpeedProfile {
                             .into(),
                     ));
                 }
-                _ => return Err(file_err("more than one speed column: name the one to follow (--speed-column)".into())),
+                _ => {
+                    return Err(file_err("more than one speed column: name the one to follow (--speed-column)".into()));
+                }
             }
         } else {
             (map.speed_column.clone(), map.speed_unit)
         };
-        let speed_col = find(&speed_name)
-            .ok_or_else(|| cell_err(1, &speed_name, format!("the speed column is missing (header: {})", headers.join(","))))?;
+        let speed_col = find(&speed_name).ok_or_else(|| {
+            cell_err(1, &speed_name, format!("the speed column is missing (header: {})", headers.join(",")))
+        })?;
         let state_name = if map.state_column.is_empty() { "state".to_string() } else { map.state_column.clone() };
         let state_col = find(&state_name);
         if state_col.is_none() && !map.state_column.is_empty() {
@@ -291,7 +293,11 @@ impl SpeedProfile {
             }
             if let Some(&last) = t_s.last() {
                 if t < last {
-                    return Err(cell_err(line, &map.time_column, format!("time goes backwards ({t} s after {last} s)")));
+                    return Err(cell_err(
+                        line,
+                        &map.time_column,
+                        format!("time goes backwards ({t} s after {last} s)"),
+                    ));
                 }
                 if t == last {
                     duplicate_times += 1;
@@ -458,7 +464,8 @@ mod tests {
     /// (computed independently with Python's csv module); the README's "6.9 km/h" does not match the file.
     #[test]
     fn reads_the_field_log() {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/field/tractor_ground_speed_1hz.csv");
+        let path =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/field/tractor_ground_speed_1hz.csv");
         assert!(path.exists(), "{} is missing: the tests need ../shared beside the clone", path.display());
         let p = SpeedProfile::read(&path, &field_map()).unwrap();
         assert_eq!(p.t_s.len(), 11_582);

@@ -6,17 +6,19 @@ use crate::meter::{DemMeter, EmptyMeter};
 use crate::profile::{ProfileError, SpeedProfile};
 use crate::row::{RowStats, row_stats};
 use crate::schedule::{Gearing, Replay, Schedule};
+use canetwin_control::Controller;
 use canetwin_control::builtin::{BuiltinConfig, BuiltinController, SetpointSource};
 use canetwin_control::estimator::{
     AnyEstimator, MMethod, MMethodConfig, MtMethod, MtMethodConfig, Robust, RobustConfig, TMethod, TMethodConfig,
 };
 use canetwin_control::pi::{AntiWindup, PiConfig};
-use canetwin_control::Controller;
 use canetwin_dem::config::ConfigError;
 use canetwin_drive::{HallConfig, HallSensor, Plant};
 use canetwin_meter::config::{Loaded, SeedFillingConfig};
 use canetwin_meter::device::DeviceError;
-use canetwin_trial::{DriveRow, FillRow, HallRow, LandingRow, Profile, ProfileQuantity, ProfileRow, Trial, TrialKind, TrialMeta};
+use canetwin_trial::{
+    DriveRow, FillRow, HallRow, LandingRow, Profile, ProfileQuantity, ProfileRow, Trial, TrialKind, TrialMeta,
+};
 use std::path::Path;
 
 /// A problem assembling the twin.
@@ -76,7 +78,7 @@ impl Prepared {
         };
         let rate = (t.twin.planting_rate_per_m > 0.0).then_some(t.twin.planting_rate_per_m);
         let ground = t.twin.ground_speed_kmh / 3.6;
-        let profile = profile_path.map(|p| SpeedProfile::read(p, &t.profile.columns)).transpose()?;
+        let profile = profile_path.map(|p| SpeedProfile::read(p, &t.profile.columns())).transpose()?;
         let schedule = match &profile {
             None => Schedule::Constant {
                 start_s: t.twin.chain_start_s,
@@ -209,7 +211,9 @@ impl Prepared {
         let t = &self.twin.config;
         let c = &m.chain;
         let (setpoint_rpm, profile_file, ratio) = match &self.profile {
-            Some(p) => (None, Some("profile.csv".to_string()), p.unit.is_ground_speed().then_some(t.twin.ratio_rpm_per_kmh)),
+            Some(p) => {
+                (None, Some("profile.csv".to_string()), p.unit.is_ground_speed().then_some(t.twin.ratio_rpm_per_kmh))
+            }
             None => (Some(t.twin.setpoint_rpm).filter(|_| t.twin.planting_rate_per_m <= 0.0), None, None),
         };
         let meta = TrialMeta {
@@ -234,7 +238,7 @@ impl Prepared {
                 profile: profile_file,
                 chain_start_s: t.twin.chain_start_s,
                 ratio_rpm_per_kmh: ratio,
-                active_state: self.profile.as_ref().map(|_| t.profile.columns.active_state.clone()),
+                active_state: self.profile.as_ref().map(|_| t.profile.active_state.clone()),
             },
             provenance: Some(canetwin_trial::Provenance {
                 config: Some(self.twin.source.path.clone()),
@@ -271,7 +275,8 @@ impl Prepared {
             })
             .collect();
         let hall = t.twin.keep_hall.then(|| o.hall_s.iter().map(|&t_s| HallRow { t_s }).collect());
-        let row = o.row.iter().map(|l| LandingRow { position_m: l.position_m, t_s: Some(l.t_s), bar_index: None }).collect();
+        let row =
+            o.row.iter().map(|l| LandingRow { position_m: l.position_m, t_s: Some(l.t_s), bar_index: None }).collect();
         Trial { meta, fills, hall, drive: Some(drive), profile: self.followed_profile(o), row: Some(row) }
     }
 
@@ -308,7 +313,9 @@ fn pi_config(c: &ControllerSection) -> PiConfig {
         ramp_rpm_per_s: c.ramp_rpm_per_s,
         feedforward_per_rpm: c.feedforward_per_rpm,
         anti_windup: match c.anti_windup {
-            AntiWindupChoice::BackCalculation => AntiWindup::BackCalculation { tracking_gain_per_s: c.tracking_gain_per_s },
+            AntiWindupChoice::BackCalculation => {
+                AntiWindup::BackCalculation { tracking_gain_per_s: c.tracking_gain_per_s }
+            }
             AntiWindupChoice::Clamping => AntiWindup::Clamping,
         },
         ..PiConfig::default()
@@ -317,7 +324,9 @@ fn pi_config(c: &ControllerSection) -> PiConfig {
 
 fn estimator(c: &ControllerSection, magnets: u32, timer_hz: u32) -> AnyEstimator {
     match c.estimator {
-        EstimatorChoice::T => AnyEstimator::T(TMethod::new(TMethodConfig { magnets, timer_hz, timeout_s: c.timeout_s })),
+        EstimatorChoice::T => {
+            AnyEstimator::T(TMethod::new(TMethodConfig { magnets, timer_hz, timeout_s: c.timeout_s }))
+        }
         EstimatorChoice::M => {
             AnyEstimator::M(MMethod::new(MMethodConfig { magnets, window_s: c.window_s, period_s: c.period_s }))
         }

@@ -136,9 +136,8 @@ fn missing_magnet_t_method_dips_robust_does_not() {
     let (sn, sr) = (spread(&naive), spread(&robust));
     eprintln!("true speed spread: T-method {sn:.2} rpm, robust {sr:.2} rpm");
     assert!(sn > 2.0 * sr && sn > 1.0, "the loop reacts to the naive dips: {sn:.2} vs {sr:.2} rpm");
-    let worst = window(&robust.drive, t0, t1)
-        .map(|s| ((s.estimated_rpm - s.true_rpm) / s.true_rpm).abs())
-        .fold(0.0, f64::max);
+    let worst =
+        window(&robust.drive, t0, t1).map(|s| ((s.estimated_rpm - s.true_rpm) / s.true_rpm).abs()).fold(0.0, f64::max);
     eprintln!("robust estimator: worst error {:.3} %", 100.0 * worst);
     assert!(worst < 0.01, "robust estimate error {:.2} %", 100.0 * worst);
 }
@@ -261,7 +260,7 @@ fn replays_the_field_log() {
             c.twin.chain_start_s = 4.0;
             c.twin.record_every_s = 0.1;
             c.twin.keep_hall = false;
-            let m = &mut c.profile.columns;
+            let m = &mut c.profile;
             m.time_column = "timestamp".into();
             m.time_format = TimeFormat::Datetime;
             m.speed_column = "wheel_speed_kmh".into();
@@ -295,11 +294,13 @@ fn replays_the_field_log() {
         }
     }
     let rms = (err2 / n as f64).sqrt();
-    eprintln!("{working} working samples: tracking error {:.2} % rms; {stopped} headland samples, max {worst_stop:.2} rpm", 100.0 * rms);
+    eprintln!(
+        "{working} working samples: tracking error {:.2} % rms; {stopped} headland samples, max {worst_stop:.2} rpm",
+        100.0 * rms
+    );
     assert!(working > 500 && stopped > 200);
     // The log's wheel speed jumps by up to ±0.3 km/h from second to second; the chain follows it with the
     // loop's lag of about 0.1 s.
     assert!(rms < 0.05, "tracking error {:.2} % rms", 100.0 * rms);
     assert!(worst_stop < 0.5, "the chain stops at the headlands: {worst_stop} rpm");
 }
-
