@@ -148,7 +148,7 @@ fn twin_writes_a_trial_that_reads_back() {
     {
         assert!(s.get(k).is_some(), "missing {k}");
     }
-    assert_eq!(s["profile"]["gaps"], 2, "0-1 s and 2-6 s are longer than 1.5 x the median interval");
+    assert_eq!(s["profile"]["gaps"], 2, "2-6 s and 7-9 s are longer than 1.5 x the median interval (1 s)");
     assert!(std::fs::read_to_string(out.join("drive.svg")).unwrap().contains("<svg"));
 }
 
@@ -162,7 +162,7 @@ fn twin_rejects_bad_input_clearly() {
         (vec!["--profile".into(), bad.display().to_string()], "bad.csv:3: column `rpm`"),
         (vec!["--profile".into(), out.join("none.csv").display().to_string()], "none.csv"),
         (vec!["--speed-unit".into(), "furlongs".into()], "furlongs"),
-        (vec!["--duration".into(), "-1".into()], "twin.duration_s"),
+        (vec!["--duration=-1".into()], "twin.duration_s"),
     ];
     for (args, want) in cases {
         let o = bin()

@@ -243,7 +243,9 @@ impl<'a, M: MeterModel> Twin<'a, M> {
         let dt = self.meter.time_step_s();
         let tc = self.controller.period_ns() as f64 * 1e-9;
         let end = self.settings.duration_s;
-        let steps = (end / dt).round() as u64;
+        // Whole steps until the duration is reached (the last may end up to one step past it), so every
+        // control instant up to the duration happens.
+        let steps = (end / dt - 1e-9).ceil().max(1.0) as u64;
         let record_every = (self.settings.record_every_s / tc).round().max(1.0) as u64;
         let timer_hz = self.hall.config().timer_hz as u32;
         let jam = self.settings.jam;

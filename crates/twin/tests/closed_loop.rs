@@ -304,3 +304,36 @@ fn replays_the_field_log() {
     assert!(rms < 0.05, "tracking error {:.2} % rms", 100.0 * rms);
     assert!(worst_stop < 0.5, "the chain stops at the headlands: {worst_stop} rpm");
 }
+
+/// The planting rate: the controller sets the chain from ground speed, rpm = 60 · rate · v / (billets per
+/// bar · bars per revolution): 3 billets/m at 6.5 km/h → 60 · 3 · 1.8056 / (1.3 · 2.75) = 90.91 rpm.
+#[test]
+fn planting_rate_sets_the_chain_from_ground_speed() {
+    let p = prepared(|c| {
+        c.twin.duration_s = 6.0;
+        c.twin.chain_start_s = 0.5;
+        c.twin.planting_rate_per_m = 3.0;
+        c.twin.ground_speed_kmh = 6.5;
+    });
+    let o = run(&p);
+    let expect = 60.0 * 3.0 * (6.5 / 3.6) / (1.3 * 2.75);
+    let w: Vec<f64> = window(&o.drive, 4.0, 6.0).map(|s| s.true_rpm).collect();
+    let mean = w.iter().sum::<f64>() / w.len() as f64;
+    eprintln!("planting rate 3 /m at 6.5 km/h: {mean:.2} rpm (expected {expect:.2})");
+    assert!((mean - expect).abs() < 0.01 * expect);
+    assert!((p.nominal_spacing_m() - 1.0 / 3.0).abs() < 1e-12);
+}
+
+/// Real-time pacing: simulated time tracks the wall clock, and the pacing is reported.
+#[test]
+fn realtime_paces_to_the_wall_clock() {
+    let p = prepared(|c| {
+        c.twin.duration_s = 1.0;
+        c.twin.realtime = true;
+    });
+    let t0 = std::time::Instant::now();
+    let o = run(&p);
+    let wall = t0.elapsed().as_secs_f64();
+    eprintln!("realtime: 1 s simulated in {wall:.3} s; {:?}", o.pacing);
+    assert!(o.pacing.realtime && wall >= 0.99 && wall < 3.0, "{wall} s");
+}
