@@ -94,9 +94,19 @@ impl Table {
             }
         }
         let mut rows = Vec::new();
+        // Line numbers as `line_at` gives them, counted on from the previous row (counting from the start of
+        // the file for every row would be quadratic).
+        let (mut at, mut line) = (0usize, 1u64);
         for rec in rdr.records() {
             let rec = rec.map_err(|e| csv_error(path, bytes, &e))?;
-            let line = rec.position().map(|p| line_at(bytes, p.byte())).unwrap_or(0);
+            let mut i = rec.position().map_or(at, |p| usize::try_from(p.byte()).unwrap_or(usize::MAX)).min(bytes.len());
+            while i < bytes.len() && (bytes[i] == b'\n' || bytes[i] == b'\r') {
+                i += 1;
+            }
+            if i >= at {
+                line += bytes[at..i].iter().filter(|&&c| c == b'\n').count() as u64;
+                at = i;
+            }
             rows.push((line, rec));
         }
         Ok(Self { path: path.into(), header, rows })
