@@ -823,12 +823,17 @@ impl TickFormat {
     }
 }
 
+/// Series with more points than this are drawn with 1-px lines.
+const DENSE_POINTS: usize = 500;
+
 fn draw_chart<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, chart: &Chart, plan: &ChartPlan) -> Result<(), Fail> {
     let mut ctx = draw_frame(root, &chart.title, &chart.x_label, &chart.y_label, plan.x_range, plan.y_range)?;
     let rect = Rect::new(plan.x_range, plan.y_range);
     let mut any_label = false;
     for (s, p) in chart.series.iter().zip(&plan.series) {
-        let line = p.color.stroke_width(2);
+        // Dense series (time histories) with 1-px lines: plotters joins thick polylines with miters, which
+        // shoot far past sharp turns in noisy signals.
+        let line = p.color.stroke_width(if p.points.len() > DENSE_POINTS { 1 } else { 2 });
         let fill = p.color.filled();
         let pts: Vec<(f64, f64)> = p.points.iter().map(|&(pt, _)| pt).collect();
         let anno = match s.kind {

@@ -337,3 +337,28 @@ fn realtime_paces_to_the_wall_clock() {
     eprintln!("realtime: 1 s simulated in {wall:.3} s; {:?}", o.pacing);
     assert!(o.pacing.realtime && wall >= 0.99 && wall < 3.0, "{wall} s");
 }
+
+/// Open loop (`imposed`): the demanded rpm is put on the wheel directly, no hydraulics; the Hall sensor
+/// still sees it (edges every 60 / (N · rpm) s).
+#[test]
+fn open_loop_imposes_the_profile_on_the_wheel() {
+    let dir = tempfile::tempdir().unwrap();
+    let prof = dir.path().join("p.csv");
+    std::fs::write(&prof, "t_s,rpm\n0,60\n2,60\n3,90\n10,90\n").unwrap();
+    let p = prepared_with(
+        |c| {
+            c.twin.duration_s = 8.0;
+            c.twin.chain_start_s = 1.0;
+            c.twin.mode = canetwin_twin::cosim::ChainMode::Imposed;
+        },
+        Some(&prof),
+    );
+    let o = run(&p);
+    for s in window(&o.drive, 1.05, 8.0) {
+        let want = p.schedule.at(s.t_s - 1e-9).setpoint_rpm;
+        assert!((s.true_rpm - want).abs() < 0.2, "{} s: {} rpm vs {want}", s.t_s, s.true_rpm);
+        assert!(s.pressure_pa.is_nan(), "no hydraulics in open loop");
+    }
+    let (lo, hi) = min_max(&hall_rpm(&o, 12.0, 5.0, 8.0));
+    assert!(lo > 89.0 && hi < 91.0, "{lo}..{hi}");
+}
