@@ -1,10 +1,12 @@
 //! `canetwin`: the command-line face of the sugarcane billet seed-meter digital twin.
 
 mod analyze;
+mod calibrate;
 mod bench;
 mod fill;
 mod impact;
 mod output;
+mod pool;
 mod progress;
 mod repose;
 mod sweep;
@@ -44,6 +46,10 @@ enum Verb {
     /// on one clock, at a setpoint or replaying a speed profile; a simulated trial folder (fills, hall,
     /// drive, row, profile), summary.json, drive.svg.
     Twin(Box<twin::Args>),
+    /// Calibrates the surrogate fill model: a designed set of DEM seed-filling runs (angles × speeds ×
+    /// seeds, in parallel), the ordered-logit count model and the bars' load fitted to them; with
+    /// --validate, the held-out comparison per condition.
+    Calibrate(calibrate::Args),
 }
 
 fn main() -> ExitCode {
@@ -56,6 +62,7 @@ fn main() -> ExitCode {
         Verb::Repose(a) => repose::run(a),
         Verb::Analyze(a) => analyze::run(a),
         Verb::Twin(a) => twin::run(*a),
+        Verb::Calibrate(a) => calibrate::run(a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

@@ -13,7 +13,6 @@ use canetwin_trial::reference::WANG2022;
 use canetwin_trial::{ConditionRow, write_conditions};
 use serde_json::{Value, json};
 use std::path::PathBuf;
-use std::sync::Mutex;
 use std::time::Instant;
 
 /// Arguments of `canetwin sweep`.
@@ -81,48 +80,22 @@ pub fn run(a: Args) -> Result<()> {
     }
     progress::install_stop_handler();
     let pb = progress::bar(work.len() as u64, a.quiet, "sweep", "runs");
-    let queue = Mutex::new(work.clone().into_iter());
-    let results: Mutex<Vec<RunResult>> = Mutex::new(Vec::new());
-    let failure: Mutex<Option<anyhow::Error>> = Mutex::new(None);
     let t0 = Instant::now();
-    std::thread::scope(|s| {
-        for _ in 0..jobs.min(work.len()) {
-            s.spawn(|| {
-                loop {
-                    if progress::interrupted() || failure.lock().map(|f| f.is_some()).unwrap_or(true) {
-                        return;
-                    }
-                    let Some((ang, seed)) = queue.lock().ok().and_then(|mut q| q.next()) else { return };
-                    let mut l = base.clone();
-                    l.config.chain.angle_deg = ang;
-                    l.config.simulation.seed = seed;
-                    let dir = a.out.join("runs").join(format!("{ang}deg_s{seed}"));
-                    match run_into(&l, &dir, Some(threads), None, None, true) {
-                        Ok(r) if !r.interrupted => {
-                            let mut summary = crate::fill::summary_json(&l, &l.config, &r);
-                            summary["dir"] = json!(dir.display().to_string());
-                            if let Ok(mut v) = results.lock() {
-                                v.push(RunResult { angle: ang, seed, summary });
-                            }
-                            pb.inc(1);
-                        }
-                        Ok(_) => return,
-                        Err(e) => {
-                            if let Ok(mut f) = failure.lock() {
-                                f.get_or_insert(e.context(format!("run {ang} deg, seed {seed}")));
-                            }
-                            return;
-                        }
-                    }
-                }
-            });
+    let mut results = crate::pool::run_parallel(work.clone(), jobs, &pb, |(ang, seed)| {
+        let mut l = base.clone();
+        l.config.chain.angle_deg = ang;
+        l.config.simulation.seed = seed;
+        let dir = a.out.join("runs").join(format!("{ang}deg_s{seed}"));
+        let r = run_into(&l, &dir, Some(threads), None, None, true)
+            .map_err(|e| e.context(format!("run {ang} deg, seed {seed}")))?;
+        if r.interrupted {
+            return Ok(None);
         }
-    });
+        let mut summary = crate::fill::summary_json(&l, &l.config, &r);
+        summary["dir"] = json!(dir.display().to_string());
+        Ok(Some(RunResult { angle: ang, seed, summary }))
+    })?;
     pb.finish_and_clear();
-    if let Some(e) = failure.into_inner().ok().flatten() {
-        return Err(e);
-    }
-    let mut results = results.into_inner().map_err(|_| anyhow::anyhow!("a run panicked"))?;
     results.sort_by(|x, y| x.angle.total_cmp(&y.angle).then(x.seed.cmp(&y.seed)));
     let wall = t0.elapsed().as_secs_f64();
     let report = summarise(&a, &base, &results, wall, jobs, threads)?;

@@ -71,13 +71,17 @@ pub struct Args {
     /// The controller: `builtin` (the firmware-style PI of crates/control).
     #[arg(long, default_value = "builtin", value_parser = ["builtin"])]
     pub controller: String,
-    /// Fill side: `dem` (the DEM seed meter) or `empty` (no billets: the drive and controller alone).
-    #[arg(long, value_parser = ["dem", "empty"])]
+    /// Fill side: `dem` (the DEM seed meter), `surrogate` (the calibrated fill model) or `empty` (no
+    /// billets: the drive and controller alone).
+    #[arg(long, value_parser = ["dem", "surrogate", "empty"])]
     pub fidelity: Option<String>,
     /// Keep the box supplied: top it up to this many billets (the meter's [feed] level mode, at up to
     /// max(15, [feed] rate_per_s) billets/s).
     #[arg(long = "feed-level")]
     pub feed_level: Option<u32>,
+    /// A drive.csv row this often (s, a multiple of the control period); overrides [twin] record_every_s.
+    #[arg(long = "record-every")]
+    pub record_every: Option<f64>,
     /// Pace simulated time to the wall clock; lag and overruns are reported.
     #[arg(long)]
     pub realtime: bool,
@@ -104,13 +108,20 @@ pub fn prepare(a: &Args) -> Result<Prepared> {
         c.twin.duration_s = d;
     }
     if let Some(f) = &a.fidelity {
-        c.twin.fidelity = if f == "dem" { Fidelity::Dem } else { Fidelity::Empty };
+        c.twin.fidelity = match f.as_str() {
+            "dem" => Fidelity::Dem,
+            "surrogate" => Fidelity::Surrogate,
+            _ => Fidelity::Empty,
+        };
     }
     if a.open_loop {
         c.twin.mode = ChainMode::Imposed;
     }
     if a.realtime {
         c.twin.realtime = true;
+    }
+    if let Some(r) = a.record_every {
+        c.twin.record_every_s = r;
     }
     if let Some(s) = a.setpoint {
         c.twin.setpoint_rpm = s;
@@ -194,6 +205,13 @@ impl TwinSink for Progress {
 /// Runs the verb.
 pub fn run(a: Args) -> Result<()> {
     let p = prepare(&a)?;
+    if p.twin.config.twin.fidelity == Fidelity::Surrogate && !p.surrogate_matches_meter()? {
+        eprintln!(
+            "warning: the surrogate model was calibrated on another seed-meter configuration than {} \
+             (SHA-256 differs): recalibrate with `canetwin calibrate`",
+            p.meter.source.path
+        );
+    }
     let out = &a.trial_out;
     ensure_dir(out)?;
     let pool = progress::rayon_pool(a.threads)?;
@@ -365,6 +383,7 @@ pub fn write_outputs(p: &Prepared, o: &TwinOutcome, out: &Path, threads: usize) 
         "max_pressure_pa": o.max_pressure_pa,
         "hall_edges": o.hall_s.len(),
         "row": row,
+        "row_per_pass": p.row_stats_per_pass(o).iter().map(|((a, b), r)| json!({"from_s": a, "to_s": b, "row": r})).collect::<Vec<_>>(),
         "billets_in_flight_at_end": o.in_flight,
         "ground_distance_m": o.ground_distance_m,
         "pacing": o.pacing,
@@ -372,6 +391,11 @@ pub fn write_outputs(p: &Prepared, o: &TwinOutcome, out: &Path, threads: usize) 
         "config": p.twin.source.path,
         "config_sha256": sha,
         "meter_config": p.meter.source.path,
+        "surrogate_calibrated_for_this_meter": if c.twin.fidelity == Fidelity::Surrogate {
+            Some(p.surrogate_matches_meter()?)
+        } else {
+            None
+        },
         "meter_config_sha256": sha256_hex(&p.meter.source.text),
         "version": env!("CARGO_PKG_VERSION"),
     });

@@ -177,3 +177,46 @@ fn twin_rejects_bad_input_clearly() {
         assert!(!err.contains("panicked"), "{err}");
     }
 }
+
+/// `canetwin calibrate` on a tiny design (two short DEM runs of 60 billets): a surrogate file that the
+/// twin reads, with the config's hash; then `--validate-only` against those runs' trial folders.
+#[test]
+fn calibrate_writes_a_surrogate_the_twin_can_use() {
+    let out = tmp("calibrate");
+    let file = out.join("s.toml");
+    let o = bin()
+        .args(["calibrate", "--angles", "117", "--rpm", "90", "--repeats", "2", "--billets", "60", "--end-time", "12", "--quiet"])
+        .arg("--out")
+        .arg(&file)
+        .arg("--runs-dir")
+        .arg(out.join("runs"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(&file).unwrap();
+    let f = canetwin_meter::surrogate::SurrogateFile::parse("s.toml", &text).unwrap();
+    assert_eq!(f.design.len(), 1);
+    assert_eq!(f.design[0].seeds, vec![1000, 1001]);
+    assert!(f.fit.bars >= 20, "{} bars", f.fit.bars);
+    let o = bin()
+        .args(["calibrate", "--validate-only", "--out"])
+        .arg(&file)
+        .arg("--validate")
+        .arg(out.join("runs"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("s.validation.json")).unwrap()).unwrap();
+    let c = &v["conditions"][0];
+    assert_eq!(c["angle_deg"], 117.0);
+    assert!(c["bars"].as_u64().unwrap() >= 20);
+    // In-sample, the fitted model reproduces the rates closely.
+    for k in ["sq", "se", "sm"] {
+        let (d, s) = (c["dem"][k].as_f64().unwrap(), c["surrogate"][k].as_f64().unwrap());
+        assert!((d - s).abs() < 0.1, "{k}: {d} vs {s}");
+    }
+    // A bad flag is an error, not a panic.
+    let o = bin().args(["calibrate", "--rpm", "0", "--out"]).arg(out.join("x.toml")).output().unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--rpm"));
+}

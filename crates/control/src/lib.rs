@@ -26,6 +26,7 @@
 //!   is the final proof; that target is not installed on the development machine.)
 #![no_std]
 
+pub mod alarm;
 pub mod builtin;
 pub mod estimator;
 pub mod pi;

@@ -84,6 +84,9 @@ pub struct FillOutcome {
     pub window_closed_s: Option<Real>,
     /// Billets in the box over time: (t (s), count), every 0.1 s.
     pub box_series: Vec<(Real, u32)>,
+    /// The billets' force on the rake bars along the chain (N, all bars together, positive opposing the
+    /// motion), averaged over each 0.1 s: (t (s), billets in the box, mean force (N)).
+    pub bar_force_series: Vec<(Real, u32, Real)>,
 }
 
 /// A seed-filling run, step by step (the twin drives it with its own chain source).
@@ -109,6 +112,29 @@ pub struct SeedFilling {
     next_progress_s: Real,
     next_series_s: Real,
     discharged: Vec<Real>,
+    force_acc: (Real, u32),
+    last_bar_force: Real,
+    bar_force_series: Vec<(Real, u32, Real)>,
+}
+
+/// The DEM world with the device in it (no billets yet), the device, its fill counter and the material
+/// ids: what a seed-filling run starts from, and the geometry (bars, counting line) a model without
+/// billets needs.
+pub fn build_device(config: &SeedFillingConfig) -> Result<(DemWorld, Device, FillCounter, DeviceMaterials), DeviceError> {
+    let (mats, ids) = material_table(&config.materials, &config.contact);
+    // Anything far outside the device has escaped (a billet thrown sideways): remove it.
+    let domain = Aabb::new(Vec3::new(-3.0, -3.0, -2.0), Vec3::new(3.0, 3.0, 3.0));
+    let mut world = DemWorld::new(config.simulation.world_params(config.time_step_s(), domain), mats);
+    let device = Device::build(config, &mut world, ids.steel)?;
+    let k = &config.counting;
+    let pocket = Pocket {
+        length_m: k.pocket_length_m,
+        height_m: k.pocket_height_m,
+        half_width_m: 0.5 * config.chain.width_m + k.pocket_side_margin_m,
+        speed_tolerance: k.speed_tolerance,
+    };
+    let counter = FillCounter::new(&device, pocket);
+    Ok((world, device, counter, ids))
 }
 
 /// Steps between housekeeping passes (removal of thrown billets, box count, feed): 1 ms at 40 µs.
@@ -118,11 +144,7 @@ impl SeedFilling {
     /// Builds the world, the device, the billet generator and the counter.
     pub fn new(config: &SeedFillingConfig) -> Result<Self, DeviceError> {
         let config = config.clone();
-        let (mats, ids) = material_table(&config.materials, &config.contact);
-        // Anything far outside the device has escaped (a billet thrown sideways): remove it.
-        let domain = Aabb::new(Vec3::new(-3.0, -3.0, -2.0), Vec3::new(3.0, 3.0, 3.0));
-        let mut world = DemWorld::new(config.simulation.world_params(config.time_step_s(), domain), mats);
-        let device = Device::build(&config, &mut world, ids.steel)?;
+        let (world, device, counter, ids) = build_device(&config)?;
         let b = &config.billets;
         let shape = b.shape();
         let region = device.insertion_region();
@@ -141,14 +163,6 @@ impl SeedFilling {
         let feed = (config.feed.mode != FeedMode::Off).then(|| {
             ParticleFactory::new(shape, b.diameter(), density, ids.billet, region, 0.0, 0, seed ^ 0x9e37_79b9_7f4a_7c15)
         });
-        let k = &config.counting;
-        let pocket = Pocket {
-            length_m: k.pocket_length_m,
-            height_m: k.pocket_height_m,
-            half_width_m: 0.5 * config.chain.width_m + k.pocket_side_margin_m,
-            speed_tolerance: k.speed_tolerance,
-        };
-        let counter = FillCounter::new(&device, pocket);
         Ok(Self {
             config,
             world,
@@ -167,6 +181,9 @@ impl SeedFilling {
             next_progress_s: 0.0,
             next_series_s: 0.0,
             discharged: Vec::new(),
+            force_acc: (0.0, 0),
+            last_bar_force: 0.0,
+            bar_force_series: Vec::new(),
         })
     }
 
@@ -179,6 +196,23 @@ impl SeedFilling {
     /// (found at the housekeeping passes, every 25 steps: 1 ms at 40 µs).
     pub fn take_discharged(&mut self) -> Vec<Real> {
         std::mem::take(&mut self.discharged)
+    }
+
+    /// The billets' contact forces on the rake bars along the chain's direction of motion, each bar's
+    /// positive when it opposes the motion (N), from the last step.
+    pub fn bar_forces_n(&self) -> Vec<Real> {
+        let st = self.chain_state;
+        let dev = &self.device;
+        dev.bars
+            .iter()
+            .enumerate()
+            .map(|(i, &id)| -self.world.kinematic_load(id).0.dot(&dev.bar_frame(i, st.travel_m).tangent))
+            .collect()
+    }
+
+    /// [`SeedFilling::bar_forces_n`] summed over the bars, from the last step (N).
+    pub fn bar_force_n(&self) -> Real {
+        self.last_bar_force
     }
 
     /// Sum over the steps so far of the spheres in the world (the DEM's cost measure).
@@ -291,8 +325,13 @@ impl SeedFilling {
         if self.world.steps().is_multiple_of(HOUSEKEEPING_STEPS) {
             self.housekeeping();
         }
+        self.last_bar_force = self.bar_forces_n().iter().sum::<Real>();
+        self.force_acc.0 += self.last_bar_force;
+        self.force_acc.1 += 1;
         if t + 0.5 * dt >= self.next_series_s {
             self.box_series.push((t, self.box_remaining));
+            let (sum, n) = std::mem::take(&mut self.force_acc);
+            self.bar_force_series.push((t, self.box_remaining, if n > 0 { sum / n as Real } else { 0.0 }));
             self.next_series_s += 0.1;
         }
         let every = self.config.record.every_s;
@@ -343,6 +382,7 @@ impl SeedFilling {
             box_remaining_end: self.box_remaining,
             window_closed_s: window,
             box_series: self.box_series,
+            bar_force_series: self.bar_force_series,
         }
     }
 }

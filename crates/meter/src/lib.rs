@@ -14,6 +14,7 @@ pub mod device;
 pub mod filling;
 pub mod repose;
 pub mod stats;
+pub mod surrogate;
 
 pub use chain::{ChainLoop, ChainSource, ChainState, UniformChain};
 pub use config::{ReposeConfig, ScenarioConfig, SeedFillingConfig};

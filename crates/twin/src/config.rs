@@ -5,6 +5,7 @@ use crate::profile::{ColumnMap, SpeedUnit, TimeFormat};
 use canetwin_dem::config::{ConfigError, Source};
 use canetwin_drive::DriveConfig;
 use canetwin_meter::config::{Loaded, ScenarioConfig, SeedFillingConfig};
+use canetwin_meter::surrogate::SurrogateFile;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -16,6 +17,8 @@ pub enum Fidelity {
     Dem,
     /// No billets: the drive and the controller alone (plant and controller work).
     Empty,
+    /// The calibrated surrogate fill model (`config/surrogate.toml`): hours of replay in seconds.
+    Surrogate,
 }
 
 /// `[twin]`.
@@ -51,6 +54,11 @@ pub struct TwinSection {
     pub ratio_rpm_per_kmh: f64,
     /// Time from leaving the top sprocket to landing on the row (s; default 0.25: the seeding channel).
     pub drop_delay_s: f64,
+    /// The surrogate fidelity's calibrated model, relative to this file; empty (default): the embedded
+    /// `config/surrogate.toml`, calibrated for the default seed meter.
+    pub surrogate: String,
+    /// Step of the surrogate fidelity (s; default 0.001: the drive sub-steps within it).
+    pub surrogate_time_step_s: f64,
 }
 
 impl Default for TwinSection {
@@ -69,6 +77,8 @@ impl Default for TwinSection {
             billets_per_bar: 1.3,
             ratio_rpm_per_kmh: 13.85,
             drop_delay_s: 0.25,
+            surrogate: String::new(),
+            surrogate_time_step_s: 0.001,
         }
     }
 }
@@ -254,6 +264,12 @@ impl ScenarioConfig for TwinConfig {
         check(src, pos(t.billets_per_bar), "twin.billets_per_bar", "must be > 0")?;
         check(src, pos(t.ratio_rpm_per_kmh), "twin.ratio_rpm_per_kmh", "must be > 0")?;
         check(src, nonneg(t.drop_delay_s), "twin.drop_delay_s", "must be >= 0")?;
+        check(
+            src,
+            pos(t.surrogate_time_step_s) && t.surrogate_time_step_s <= 0.01,
+            "twin.surrogate_time_step_s",
+            "must be in (0, 0.01]",
+        )?;
         let c = &self.controller;
         check(src, pos(c.period_s) && c.period_s <= 1.0, "controller.period_s", "must be in (0, 1]")?;
         check(src, (c.period_s * 1e9).fract().abs() < 1e-3, "controller.period_s", "must be whole nanoseconds")?;
@@ -279,6 +295,22 @@ impl ScenarioConfig for TwinConfig {
 }
 
 impl TwinConfig {
+    /// The surrogate model: the file named by `[twin] surrogate` (relative to the twin config's folder),
+    /// or the embedded `config/surrogate.toml`. Returns the model and its name.
+    pub fn surrogate(&self, twin_source: &Source) -> Result<(SurrogateFile, String), ConfigError> {
+        let (name, text) = if self.twin.surrogate.is_empty() {
+            let (n, t) = crate::surrogate::EMBEDDED;
+            (format!("{n} (embedded)"), t.to_string())
+        } else {
+            let base = Path::new(&twin_source.path).parent().unwrap_or(Path::new(""));
+            let path = base.join(&self.twin.surrogate);
+            let src = Source::read(&path)?;
+            (src.path, src.text)
+        };
+        let file = SurrogateFile::parse(&name, &text).map_err(|message| twin_source.invalid("twin.surrogate", message))?;
+        Ok((file, name))
+    }
+
     /// The seed meter's configuration: the file named by `meter_config` (relative to the twin config's
     /// folder), or the embedded default; its chain start is the twin's.
     pub fn meter(&self, twin_source: &Source) -> Result<Loaded<SeedFillingConfig>, ConfigError> {

@@ -70,6 +70,8 @@ pub struct DriveSample {
     pub ground_speed_mps: f64,
     /// The controller's flags (`canetwin_control::flags`).
     pub controller_flags: u32,
+    /// Whether the fill counter's window is open (bars are being counted).
+    pub counting_active: bool,
 }
 
 /// A billet on the row.
@@ -421,6 +423,7 @@ impl<'a, M: MeterModel> Twin<'a, M> {
             chain_speed_mps: chain.speed_mps,
             ground_speed_mps: ground,
             controller_flags: flags,
+            counting_active: self.meter.counting_open(),
         }
     }
 

@@ -2,7 +2,8 @@
 //! controller on one clock (`shared/spec/drive.md`).
 //!
 //! - [`cosim`]: the clock, the two-way coupling, the control instants, real-time pacing ([`cosim::Twin`]).
-//! - [`meter`]: the fill side behind [`meter::MeterModel`]: the DEM seed meter, or an empty chain.
+//! - [`meter`]: the fill side behind [`meter::MeterModel`]: the DEM seed meter, or an empty chain;
+//!   [`surrogate`]: the calibrated surrogate fill model.
 //! - [`schedule`]: what the planter demands over time: a constant setpoint, steps, a replayed profile;
 //!   the gearing between ground speed, chain and row.
 //! - [`profile`]: reading speed profiles with a column mapping, gaps, interpolation.
@@ -21,3 +22,4 @@ pub mod profile;
 pub mod row;
 pub mod schedule;
 pub mod setup;
+pub mod surrogate;

@@ -51,7 +51,6 @@ pub trait MeterModel {
 pub struct DemMeter {
     /// The seed-filling run (world, device, counter).
     pub run: SeedFilling,
-    bar_force_n: f64,
 }
 
 struct Collect<'a>(&'a mut Vec<FillEvent>);
@@ -65,21 +64,12 @@ impl DemMeter {
     /// Builds the device and the billets from a seed-filling configuration (its `[chain] speed_mps` and
     /// `start_s` are not used: the drive moves the chain).
     pub fn new(config: &SeedFillingConfig) -> Result<Self, DeviceError> {
-        Ok(Self { run: SeedFilling::new(config)?, bar_force_n: 0.0 })
+        Ok(Self { run: SeedFilling::new(config)? })
     }
 
     /// The billets' force on each bar along the chain (N, positive opposing the motion), from the last step.
     pub fn bar_forces_n(&self) -> Vec<f64> {
-        let st = self.run.chain_state();
-        let dev = &self.run.device;
-        dev.bars
-            .iter()
-            .enumerate()
-            .map(|(i, &id)| {
-                let (f, _) = self.run.world.kinematic_load(id);
-                -f.dot(&dev.bar_frame(i, st.travel_m).tangent)
-            })
-            .collect()
+        self.run.bar_forces_n()
     }
 }
 
@@ -94,10 +84,9 @@ impl MeterModel for DemMeter {
         events.clear();
         self.run.step(chain, &mut Collect(&mut events.fills));
         events.discharged.extend(self.run.take_discharged());
-        self.bar_force_n = self.bar_forces_n().iter().sum();
     }
     fn bar_force_n(&self) -> f64 {
-        self.bar_force_n
+        self.run.bar_force_n()
     }
     fn box_remaining(&self) -> u32 {
         self.run.box_remaining()

@@ -177,11 +177,28 @@ impl Prepared {
                 let meter = DemMeter::new(&self.meter.config)?;
                 Twin::new(meter, plant, hall, controller, schedule, settings).run(sink)
             }
+            Fidelity::Surrogate => {
+                let (file, _) = self.twin.config.surrogate(&self.twin.source)?;
+                let meter = crate::surrogate::SurrogateMeter::new(
+                    file,
+                    &self.meter.config,
+                    self.twin.config.twin.surrogate_time_step_s,
+                )?;
+                Twin::new(meter, plant, hall, controller, schedule, settings).run(sink)
+            }
             Fidelity::Empty => {
                 let meter = EmptyMeter::new(self.meter.config.time_step_s(), self.meter.config.chain.rake_bars);
                 Twin::new(meter, plant, hall, controller, schedule, settings).run(sink)
             }
         })
+    }
+
+    /// Whether the surrogate model was calibrated on this seed meter's configuration (SHA-256 of its text).
+    pub fn surrogate_matches_meter(&self) -> Result<bool, SetupError> {
+        use sha2::Digest;
+        let (file, _) = self.twin.config.surrogate(&self.twin.source)?;
+        let sha: String = sha2::Sha256::digest(self.meter.source.text.as_bytes()).iter().map(|b| format!("{b:02x}")).collect();
+        Ok(file.config_sha256 == sha)
     }
 
     /// The nominal spacing of the row (m) at the configured setpoint and ground speed (or the planting
@@ -202,6 +219,45 @@ impl Prepared {
     pub fn row_stats(&self, o: &TwinOutcome) -> RowStats {
         let p: Vec<f64> = o.row.iter().map(|l| l.position_m).collect();
         row_stats(&p, self.nominal_spacing_m())
+    }
+
+    /// The working passes of a replayed profile on the twin's clock, (from (s), to (s)), within the run.
+    pub fn working_passes(&self, o: &TwinOutcome) -> Vec<(f64, f64)> {
+        let (Some(p), Schedule::Replay(r)) = (&self.profile, &self.schedule) else { return Vec::new() };
+        let to_twin = |t: f64| t - r.offset_s + r.start_s;
+        let mut out = Vec::new();
+        let mut start: Option<f64> = None;
+        for (k, &t) in p.t_s.iter().enumerate() {
+            match (p.active[k], start) {
+                (true, None) => start = Some(t),
+                (false, Some(s0)) => {
+                    out.push((to_twin(s0), to_twin(t)));
+                    start = None;
+                }
+                _ => {}
+            }
+        }
+        if let Some(s0) = start {
+            out.push((to_twin(s0), to_twin(p.duration_s())));
+        }
+        out.into_iter()
+            .map(|(a, b)| (a.max(r.start_s), b.min(o.sim_time_s)))
+            .filter(|(a, b)| b > a)
+            .collect()
+    }
+
+    /// The row's statistics per working pass: billets that landed from the pass's start to its end plus
+    /// the drop delay.
+    pub fn row_stats_per_pass(&self, o: &TwinOutcome) -> Vec<((f64, f64), RowStats)> {
+        let delay = self.twin.config.twin.drop_delay_s;
+        self.working_passes(o)
+            .into_iter()
+            .map(|(a, b)| {
+                let p: Vec<f64> =
+                    o.row.iter().filter(|l| l.t_s >= a && l.t_s < b + delay).map(|l| l.position_m).collect();
+                ((a, b), row_stats(&p, self.nominal_spacing_m()))
+            })
+            .collect()
     }
 
     /// The simulated trial folder of an outcome: trial.toml, fills.csv, hall.csv, drive.csv, row.csv, and

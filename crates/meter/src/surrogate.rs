@@ -1,0 +1,508 @@
+//! The surrogate fill model: the distribution of a rake bar's count given the chain angle, the chain speed,
+//! the billets left in the box and the previous bar's count, calibrated from DEM seed-filling runs.
+//!
+//! The count (0, 1, 2, 3, 4+) is an ordered category, so the model is the proportional-odds (ordered
+//! logit) model: P(count ≤ k) = σ(c_k − η) with η = β · x(inputs) and increasing cut points c_0 < … < c_3.
+//! It is smooth in every input, needs few parameters (one per feature plus four cuts) and is fitted by
+//! maximum likelihood on every fill event of the calibration runs. Features are named, so further inputs
+//! (model extensions: vibration, a defective bar, the billet shape) are added as features and calibrated
+//! the same way. Successive bars are correlated in the DEM (a bar that took many billets leaves a hollow);
+//! the previous count is a feature, and the calibration reports how much it improves the likelihood.
+
+use serde::{Deserialize, Serialize};
+
+/// Format tag of a surrogate file.
+pub const FORMAT: &str = "canetwin-surrogate/1";
+
+/// Count categories: 0, 1, 2, 3, 4+.
+pub const CATEGORIES: usize = 5;
+
+/// What the model is conditioned on.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FillInputs {
+    /// Chain angle from the horizontal (degrees).
+    pub angle_deg: f64,
+    /// Chain drive-wheel speed (rpm).
+    pub rpm: f64,
+    /// Billets in the box when the bar passes the counting line.
+    pub box_remaining: f64,
+    /// The previous counted bar's count (None for the first bar of a run).
+    pub prev_count: Option<u32>,
+}
+
+/// The features the model knows, by name: each maps the inputs to a number of order 1. With a = (θ −
+/// 112°)/15°, v = (rpm − 90)/30, f = billets in the box / 200 and the previous count c: `angle` a,
+/// `speed` v, `fill` f, `fill2` f², `fill3` f³, `angle_fill` a f, `speed_fill` v f, `angle2` a², `speed2`
+/// v², `prev` min(c, 4)/4, `prev0` [c = 0], `prev_hi` [c ≥ 3], `prev0_fill` [c = 0] f.
+pub const KNOWN_FEATURES: [&str; 13] = [
+    "angle", "speed", "fill", "fill2", "fill3", "angle_fill", "speed_fill", "angle2", "speed2", "prev", "prev0",
+    "prev_hi", "prev0_fill",
+];
+
+/// The features `canetwin calibrate` fits. Chosen on held-out DEM runs (112° and 117° at 75 and 90 rpm):
+/// the indicator terms of the previous count capture the runs of empty bars when the bed jams; more
+/// speed terms only fitted the calibration runs' noise.
+pub const CALIBRATED_FEATURES: [&str; 12] = [
+    "angle", "speed", "fill", "fill2", "fill3", "angle_fill", "speed_fill", "angle2", "prev", "prev0", "prev_hi",
+    "prev0_fill",
+];
+
+/// Reference values that centre and scale the inputs (so the coefficients are comparable).
+const ANGLE_C: f64 = 112.0;
+const ANGLE_S: f64 = 15.0;
+const RPM_C: f64 = 90.0;
+const RPM_S: f64 = 30.0;
+const FILL_S: f64 = 200.0;
+
+fn feature(name: &str, x: &FillInputs, prev_default: f64) -> f64 {
+    let a = (x.angle_deg - ANGLE_C) / ANGLE_S;
+    let v = (x.rpm - RPM_C) / RPM_S;
+    let f = x.box_remaining / FILL_S;
+    match name {
+        "angle" => a,
+        "speed" => v,
+        "fill" => f,
+        "fill2" => f * f,
+        "angle_fill" => a * f,
+        "speed_fill" => v * f,
+        "angle2" => a * a,
+        "fill3" => f * f * f,
+        "speed2" => v * v,
+        "prev" => x.prev_count.map_or(prev_default, |c| c.min(4) as f64 / 4.0),
+        // The first bar of a run has no predecessor: the indicators take the calibration's shares (fixed
+        // typical values; the first bar is one of ~100).
+        "prev0" => x.prev_count.map_or(0.2, |c| f64::from(c == 0)),
+        "prev_hi" => x.prev_count.map_or(0.3, |c| f64::from(c >= 3)),
+        "prev0_fill" => x.prev_count.map_or(0.2, |c| f64::from(c == 0)) * f,
+        _ => 0.0,
+    }
+}
+
+fn sigmoid(z: f64) -> f64 {
+    if z >= 0.0 {
+        1.0 / (1.0 + (-z).exp())
+    } else {
+        let e = z.exp();
+        e / (1.0 + e)
+    }
+}
+
+/// The ordered-logit fill model.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FillModel {
+    /// Feature names (from [`KNOWN_FEATURES`]), in the order of `beta`.
+    pub features: Vec<String>,
+    /// Coefficients β, one per feature.
+    pub beta: Vec<f64>,
+    /// Cut points c_0 < c_1 < c_2 < c_3 between the categories 0 | 1 | 2 | 3 | 4+.
+    pub cuts: [f64; 4],
+    /// Value of the `prev` feature for the first bar of a run (the calibration data's mean).
+    pub prev_default: f64,
+}
+
+/// A model fitted to data, with how well it fits.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FitReport {
+    /// Observations (bars).
+    pub bars: usize,
+    /// Maximised log-likelihood.
+    pub log_likelihood: f64,
+    /// Log-likelihood without the previous count's features (`prev*`).
+    pub log_likelihood_without_prev: f64,
+    /// Optimiser iterations.
+    pub iterations: usize,
+}
+
+impl FillModel {
+    /// The linear predictor η for `x`.
+    pub fn eta(&self, x: &FillInputs) -> f64 {
+        self.features.iter().zip(&self.beta).map(|(f, b)| b * feature(f, x, self.prev_default)).sum()
+    }
+
+    /// P(count = k) for k = 0, 1, 2, 3, 4+.
+    pub fn probabilities(&self, x: &FillInputs) -> [f64; CATEGORIES] {
+        let eta = self.eta(x);
+        let mut p = [0.0; CATEGORIES];
+        let mut below = 0.0;
+        for k in 0..4 {
+            let c = sigmoid(self.cuts[k] - eta);
+            p[k] = (c - below).max(0.0);
+            below = c;
+        }
+        p[4] = (1.0 - below).max(0.0);
+        p
+    }
+
+    /// A count drawn with the uniform number `u` in [0, 1) (4 stands for 4+; see [`FillModel::draw_count`]).
+    pub fn draw_category(&self, x: &FillInputs, u: f64) -> u32 {
+        let p = self.probabilities(x);
+        let mut acc = 0.0;
+        for (k, pk) in p.iter().enumerate() {
+            acc += pk;
+            if u < acc {
+                return k as u32;
+            }
+        }
+        4
+    }
+
+    /// A count drawn with uniforms `u` and `u_tail` in [0, 1): the category, and for 4+ a count of 4 or
+    /// more with the calibration's tail (`tail_mean` billets above 4 on average, geometric).
+    pub fn draw_count(&self, x: &FillInputs, u: f64, u_tail: f64, tail_mean: f64) -> u32 {
+        let k = self.draw_category(x, u);
+        if k < 4 || tail_mean <= 0.0 {
+            return k;
+        }
+        // Geometric on 0, 1, 2, … with mean tail_mean: P(j) = (1 − q) q^j, q = m / (1 + m).
+        let q = tail_mean / (1.0 + tail_mean);
+        4 + ((1.0 - u_tail).ln() / q.ln()).floor().max(0.0) as u32
+    }
+
+    /// Log-likelihood of `data` (inputs, observed count).
+    pub fn log_likelihood(&self, data: &[(FillInputs, u32)]) -> f64 {
+        data.iter().map(|(x, c)| self.probabilities(x)[(*c).min(4) as usize].max(1e-300).ln()).sum()
+    }
+
+    /// Fits the model with `features` to `data` by maximum likelihood (BFGS with an analytic gradient;
+    /// cut points parametrised as c_0 and log-increments so that they stay ordered).
+    pub fn fit(features: &[&str], data: &[(FillInputs, u32)]) -> Result<(Self, usize), String> {
+        if let Some(f) = features.iter().find(|f| !KNOWN_FEATURES.contains(f)) {
+            return Err(format!("unknown feature `{f}` (known: {})", KNOWN_FEATURES.join(", ")));
+        }
+        if data.len() < 20 {
+            return Err(format!("{} bars are too few to fit a fill model", data.len()));
+        }
+        let prevs: Vec<f64> = data.iter().filter_map(|(x, _)| x.prev_count).map(|c| c.min(4) as f64 / 4.0).collect();
+        let prev_default = if prevs.is_empty() { 0.0 } else { prevs.iter().sum::<f64>() / prevs.len() as f64 };
+        let d = features.len();
+        let xs: Vec<Vec<f64>> =
+            data.iter().map(|(x, _)| features.iter().map(|f| feature(f, x, prev_default)).collect()).collect();
+        let ys: Vec<usize> = data.iter().map(|(_, c)| (*c).min(4) as usize).collect();
+        // Start: cuts at the empirical cumulative logits, β = 0.
+        let mut counts = [0.0f64; CATEGORIES];
+        for &y in &ys {
+            counts[y] += 1.0;
+        }
+        let n = ys.len() as f64;
+        let mut cum = 0.0;
+        let mut start_cuts = [0.0; 4];
+        for k in 0..4 {
+            cum += counts[k];
+            let p = ((cum + 0.5) / (n + 1.0)).clamp(1e-4, 1.0 - 1e-4);
+            start_cuts[k] = (p / (1.0 - p)).ln();
+        }
+        for k in 1..4 {
+            start_cuts[k] = start_cuts[k].max(start_cuts[k - 1] + 1e-3);
+        }
+        let mut theta = vec![0.0; d + 4];
+        theta[d] = start_cuts[0];
+        for k in 1..4 {
+            theta[d + k] = (start_cuts[k] - start_cuts[k - 1]).ln();
+        }
+        let nll_grad = |th: &[f64]| -> (f64, Vec<f64>) {
+            let beta = &th[..d];
+            let mut cuts = [th[d]; 4];
+            for k in 1..4 {
+                cuts[k] = cuts[k - 1] + th[d + k].exp();
+            }
+            let mut g = vec![0.0; d + 4];
+            let mut nll = 0.0;
+            for (x, &y) in xs.iter().zip(&ys) {
+                let eta: f64 = x.iter().zip(beta).map(|(a, b)| a * b).sum();
+                // F at the upper and lower cut of category y.
+                let (fu, du) = if y < 4 {
+                    let s = sigmoid(cuts[y] - eta);
+                    (s, s * (1.0 - s))
+                } else {
+                    (1.0, 0.0)
+                };
+                let (fl, dl) = if y > 0 {
+                    let s = sigmoid(cuts[y - 1] - eta);
+                    (s, s * (1.0 - s))
+                } else {
+                    (0.0, 0.0)
+                };
+                let p = (fu - fl).max(1e-300);
+                nll -= p.ln();
+                // d(-ln p)/dη = (du − dl)/p; d/dc_y = −du/p; d/dc_{y−1} = dl/p.
+                let de = (du - dl) / p;
+                for j in 0..d {
+                    g[j] += de * x[j];
+                }
+                let mut dc = [0.0; 4];
+                if y < 4 {
+                    dc[y] -= du / p;
+                }
+                if y > 0 {
+                    dc[y - 1] += dl / p;
+                }
+                // c_k = a_0 + Σ_{i=1..k} exp(a_i).
+                for k in 0..4 {
+                    g[d] += dc[k];
+                    for i in 1..=k {
+                        g[d + i] += dc[k] * th[d + i].exp();
+                    }
+                }
+            }
+            (nll, g)
+        };
+        let iterations = bfgs(&mut theta, nll_grad, 500)?;
+        let mut cuts = [theta[d]; 4];
+        for k in 1..4 {
+            cuts[k] = cuts[k - 1] + theta[d + k].exp();
+        }
+        Ok((
+            Self { features: features.iter().map(|s| s.to_string()).collect(), beta: theta[..d].to_vec(), cuts, prev_default },
+            iterations,
+        ))
+    }
+}
+
+/// Minimises `f` from `x` with BFGS and a backtracking (Armijo) line search; returns the iterations.
+fn bfgs(x: &mut [f64], f: impl Fn(&[f64]) -> (f64, Vec<f64>), max_iter: usize) -> Result<usize, String> {
+    let n = x.len();
+    let mut h = vec![vec![0.0; n]; n];
+    for i in 0..n {
+        h[i][i] = 1e-3;
+    }
+    let (mut fx, mut g) = f(x);
+    for it in 0..max_iter {
+        let gnorm = g.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if gnorm < 1e-6 * (1.0 + fx.abs()) * 1e-3 || !fx.is_finite() {
+            return if fx.is_finite() { Ok(it) } else { Err("the fit diverged".into()) };
+        }
+        let p: Vec<f64> = (0..n).map(|i| -(0..n).map(|j| h[i][j] * g[j]).sum::<f64>()).collect();
+        let slope: f64 = p.iter().zip(&g).map(|(a, b)| a * b).sum();
+        let (p, slope) = if slope < 0.0 {
+            (p, slope)
+        } else {
+            // Not a descent direction: reset to steepest descent.
+            for i in 0..n {
+                for j in 0..n {
+                    h[i][j] = if i == j { 1e-3 } else { 0.0 };
+                }
+            }
+            let p: Vec<f64> = g.iter().map(|v| -1e-3 * v).collect();
+            let s = p.iter().zip(&g).map(|(a, b)| a * b).sum();
+            (p, s)
+        };
+        let mut step = 1.0;
+        let (mut xn, mut fn_, mut gn);
+        loop {
+            xn = x.iter().zip(&p).map(|(a, b)| a + step * b).collect::<Vec<f64>>();
+            (fn_, gn) = f(&xn);
+            if fn_.is_finite() && fn_ <= fx + 1e-4 * step * slope {
+                break;
+            }
+            step *= 0.5;
+            if step < 1e-12 {
+                return Ok(it);
+            }
+        }
+        let s: Vec<f64> = xn.iter().zip(x.iter()).map(|(a, b)| a - b).collect();
+        let y: Vec<f64> = gn.iter().zip(&g).map(|(a, b)| a - b).collect();
+        let sy: f64 = s.iter().zip(&y).map(|(a, b)| a * b).sum();
+        if sy > 1e-12 {
+            let hy: Vec<f64> = (0..n).map(|i| (0..n).map(|j| h[i][j] * y[j]).sum()).collect();
+            let yhy: f64 = y.iter().zip(&hy).map(|(a, b)| a * b).sum();
+            for i in 0..n {
+                for j in 0..n {
+                    h[i][j] += (sy + yhy) * s[i] * s[j] / (sy * sy) - (hy[i] * s[j] + s[i] * hy[j]) / sy;
+                }
+            }
+        }
+        let done = (fx - fn_).abs() < 1e-10 * (1.0 + fx.abs());
+        x.copy_from_slice(&xn);
+        fx = fn_;
+        g = gn;
+        if done {
+            return Ok(it + 1);
+        }
+    }
+    Ok(max_iter)
+}
+
+/// The mean force of the billets on the rake bars along the chain (N, all bars together), as a function
+/// of the billets in the box: F = a + b · (n / 200) + c · (n / 200)², fitted by least squares to the DEM's
+/// 0.1-s averages while the chain runs. The drive sees it as load.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BarForceModel {
+    /// Coefficients a, b, c (N).
+    pub coefficients: [f64; 3],
+}
+
+impl BarForceModel {
+    /// Mean bar force (N) with `box_remaining` billets in the box; never negative.
+    pub fn force_n(&self, box_remaining: f64) -> f64 {
+        let f = box_remaining / FILL_S;
+        let [a, b, c] = self.coefficients;
+        (a + b * f + c * f * f).max(0.0)
+    }
+
+    /// Least-squares fit to (billets in the box, mean force (N)) samples.
+    pub fn fit(samples: &[(f64, f64)]) -> Self {
+        let mut ata = nalgebra::Matrix3::<f64>::zeros();
+        let mut atb = nalgebra::Vector3::<f64>::zeros();
+        for &(n, y) in samples {
+            let f = n / FILL_S;
+            let row = nalgebra::Vector3::new(1.0, f, f * f);
+            ata += row * row.transpose();
+            atb += row * y;
+        }
+        let sol = ata.try_inverse().map(|m| m * atb).unwrap_or_else(|| {
+            let mean = samples.iter().map(|s| s.1).sum::<f64>() / samples.len().max(1) as f64;
+            nalgebra::Vector3::new(mean, 0.0, 0.0)
+        });
+        Self { coefficients: [sol[0], sol[1], sol[2]] }
+    }
+}
+
+/// One condition of the calibration design.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DesignPoint {
+    /// Chain angle (degrees).
+    pub angle_deg: f64,
+    /// Chain speed (rpm).
+    pub rpm: f64,
+    /// Seeds run.
+    pub seeds: Vec<u64>,
+    /// Bars counted over those runs.
+    pub bars: usize,
+}
+
+/// A calibrated surrogate: the file `canetwin calibrate` writes and the twin's surrogate fidelity reads.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SurrogateFile {
+    /// Always [`FORMAT`].
+    pub format: String,
+    /// SHA-256 of the seed-filling configuration text the DEM runs used.
+    pub config_sha256: String,
+    /// Version of canetwin that calibrated it.
+    pub version: String,
+    /// Billets loaded in the calibration runs.
+    pub billets: u32,
+    /// Mean billets above 4 in bars of the 4+ category.
+    pub tail_mean: f64,
+    /// The count model.
+    pub model: FillModel,
+    /// The bars' load.
+    pub bar_force: BarForceModel,
+    /// The design that was run.
+    pub design: Vec<DesignPoint>,
+    /// The fit.
+    pub fit: FitReport,
+}
+
+impl SurrogateFile {
+    /// Parses a surrogate file (TOML); `path` names it in errors.
+    pub fn parse(path: &str, text: &str) -> Result<Self, String> {
+        let f: Self = toml::from_str(text).map_err(|e| format!("{path}: {}", e.to_string().trim()))?;
+        if f.format != FORMAT {
+            return Err(format!("{path}: format `{}` is not `{FORMAT}`", f.format));
+        }
+        if f.model.features.len() != f.model.beta.len() {
+            return Err(format!("{path}: {} features but {} coefficients", f.model.features.len(), f.model.beta.len()));
+        }
+        if let Some(x) = f.model.features.iter().find(|x| !KNOWN_FEATURES.contains(&x.as_str())) {
+            return Err(format!("{path}: unknown feature `{x}`"));
+        }
+        if !f.model.cuts.windows(2).all(|w| w[0] < w[1]) {
+            return Err(format!("{path}: the cut points must increase"));
+        }
+        Ok(f)
+    }
+
+    /// The file as TOML text.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("a surrogate file serialises")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    fn truth() -> FillModel {
+        FillModel {
+            features: vec!["angle".into(), "fill".into(), "prev".into()],
+            beta: vec![-0.8, 2.5, -0.6],
+            cuts: [-1.0, 0.2, 1.0, 1.6],
+            prev_default: 0.4,
+        }
+    }
+
+    #[test]
+    fn probabilities_sum_to_one_and_move_with_eta() {
+        let m = truth();
+        let x = FillInputs { angle_deg: 117.0, rpm: 90.0, box_remaining: 100.0, prev_count: Some(1) };
+        let p = m.probabilities(&x);
+        assert!((p.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        let fuller = FillInputs { box_remaining: 200.0, ..x };
+        assert!(m.probabilities(&fuller)[4] > p[4], "a fuller box gives more 4+ bars");
+    }
+
+    /// Data drawn from a known model: the fit recovers its parameters within their sampling error.
+    #[test]
+    fn fit_recovers_a_known_model() {
+        let m = truth();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut data = Vec::new();
+        for _ in 0..20 {
+            let angle = [97.0, 107.0, 117.0, 127.0][rng.random_range(0..4)];
+            let mut prev = None;
+            for k in 0..100 {
+                let x = FillInputs { angle_deg: angle, rpm: 90.0, box_remaining: 200.0 - 2.0 * k as f64, prev_count: prev };
+                let c = m.draw_category(&x, rng.random());
+                data.push((x, c));
+                prev = Some(c);
+            }
+        }
+        let (fit, _) = FillModel::fit(&["angle", "fill", "prev"], &data).unwrap();
+        for (b, t) in fit.beta.iter().zip(&m.beta) {
+            assert!((b - t).abs() < 0.25, "{:?} vs {:?}", fit.beta, m.beta);
+        }
+        for (c, t) in fit.cuts.iter().zip(&m.cuts) {
+            assert!((c - t).abs() < 0.25, "{:?} vs {:?}", fit.cuts, m.cuts);
+        }
+        assert!(fit.log_likelihood(&data) >= m.log_likelihood(&data) - 1e-6, "the MLE is at least as likely as the truth");
+    }
+
+    #[test]
+    fn bar_force_fit_is_exact_on_a_quadratic() {
+        let s: Vec<(f64, f64)> = (0..=20).map(|k| {
+            let n = 10.0 * k as f64;
+            (n, 1.0 + 3.0 * n / 200.0 - 0.5 * (n / 200.0).powi(2))
+        }).collect();
+        let m = BarForceModel::fit(&s);
+        for (c, t) in m.coefficients.iter().zip([1.0, 3.0, -0.5]) {
+            assert!((c - t).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn file_round_trips_and_rejects_bad_content() {
+        let f = SurrogateFile {
+            format: FORMAT.into(),
+            config_sha256: "ab".into(),
+            version: "0".into(),
+            billets: 200,
+            tail_mean: 0.5,
+            model: truth(),
+            bar_force: BarForceModel { coefficients: [1.0, 2.0, 0.0] },
+            design: vec![DesignPoint { angle_deg: 117.0, rpm: 90.0, seeds: vec![1, 2], bars: 170 }],
+            fit: FitReport { bars: 170, log_likelihood: -200.0, log_likelihood_without_prev: -210.0, iterations: 30 },
+        };
+        let text = f.to_toml();
+        assert_eq!(SurrogateFile::parse("s.toml", &text).unwrap(), f);
+        let bad = text.replace(FORMAT, "other/1");
+        assert!(SurrogateFile::parse("s.toml", &bad).unwrap_err().contains("format"));
+        let bad = text.replace("\"prev\"", "\"wobble\"");
+        assert!(SurrogateFile::parse("s.toml", &bad).unwrap_err().contains("wobble"));
+    }
+}

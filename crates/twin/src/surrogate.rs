@@ -1,0 +1,179 @@
+//! The surrogate fidelity: the calibrated fill model ([`canetwin_meter::surrogate`]) in place of the DEM.
+//!
+//! The chain, the bars and the counting line are the device's own geometry and the same fill counter
+//! (bars armed after passing the lower tangent point, counted where their upper face crosses the line);
+//! only the billets are a model. The box fills at the generation rate (60/s up to the billets loaded) as in
+//! the DEM, each counted bar draws its count from the model given the chain angle, the chain speed, the
+//! billets left and the previous bar's count, and takes them out of the box; they leave over the top
+//! sprocket when the bar gets there. A feed (the meter's `[feed]`: rate or level) refills the box. The
+//! bars' load on the drive is the calibrated mean force for the box level while the chain runs.
+
+use crate::meter::{MeterEvents, MeterModel};
+use canetwin_meter::chain::ChainState;
+use canetwin_meter::config::{FeedMode, SeedFillingConfig};
+use canetwin_meter::counter::{FillCounter, FillEvent};
+use canetwin_meter::device::{Device, DeviceError};
+use canetwin_meter::filling::build_device;
+use canetwin_meter::surrogate::{FillInputs, SurrogateFile};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::collections::VecDeque;
+
+/// The calibrated surrogate for the default configuration (`config/surrogate.toml`).
+pub const EMBEDDED: (&str, &str) = ("config/surrogate.toml", include_str!("../../../config/surrogate.toml"));
+
+/// The fill side as the surrogate model.
+pub struct SurrogateMeter {
+    model: SurrogateFile,
+    config: SeedFillingConfig,
+    device: Device,
+    counter: FillCounter,
+    dt: f64,
+    steps: u64,
+    t: f64,
+    chain: ChainState,
+    generated: f64,
+    box_remaining: f64,
+    prev_count: Option<u32>,
+    feed_tokens: f64,
+    rng: ChaCha8Rng,
+    /// Counted bars on their way to the top: (chain travel at which they discharge (m), billets).
+    in_transit: VecDeque<(f64, u32)>,
+    /// Arc from the counting line to the discharge point over the top sprocket (m).
+    to_top_m: f64,
+    bar_force_n: f64,
+}
+
+impl SurrogateMeter {
+    /// A surrogate meter for `config` (geometry, billets loaded, generation rate, feed, counting window,
+    /// seed) stepping at `time_step_s` (s).
+    pub fn new(model: SurrogateFile, config: &SeedFillingConfig, time_step_s: f64) -> Result<Self, DeviceError> {
+        let (_, device, counter, _) = build_device(config)?;
+        // The top of the loop: a quarter turn past the upper tangent point, where the bar tips its billets.
+        let top = device.chain.centre_distance_m + 0.5 * std::f64::consts::PI * device.chain.radius_m;
+        let to_top_m = top - device.counting_s_m;
+        Ok(Self {
+            rng: ChaCha8Rng::seed_from_u64(config.simulation.seed ^ 0x5u64.rotate_left(60)),
+            model,
+            config: config.clone(),
+            device,
+            counter,
+            dt: time_step_s,
+            steps: 0,
+            t: 0.0,
+            chain: ChainState::default(),
+            generated: 0.0,
+            box_remaining: 0.0,
+            prev_count: None,
+            feed_tokens: 0.0,
+            in_transit: VecDeque::new(),
+            to_top_m,
+            bar_force_n: 0.0,
+        })
+    }
+
+    fn rpm(&self, speed_mps: f64) -> f64 {
+        speed_mps * 60.0 / (self.config.chain.sprocket_teeth as f64 * self.config.chain.pitch_m)
+    }
+
+    fn refill(&mut self) {
+        let b = &self.config.billets;
+        let want = (b.rate_per_s * self.t).min(b.count as f64);
+        if want > self.generated {
+            self.box_remaining += want - self.generated;
+            self.generated = want;
+        }
+        let f = &self.config.feed;
+        if f.mode == FeedMode::Off || self.t < self.config.chain.start_s {
+            return;
+        }
+        self.feed_tokens = (self.feed_tokens + f.rate_per_s * self.dt).min(f.rate_per_s.max(1.0));
+        let add = match f.mode {
+            FeedMode::Off => 0.0,
+            FeedMode::Rate => self.feed_tokens.floor(),
+            FeedMode::Level => (f.level as f64 - self.box_remaining).max(0.0).min(self.feed_tokens.floor()).floor(),
+        };
+        self.box_remaining += add;
+        self.feed_tokens -= add;
+    }
+}
+
+impl MeterModel for SurrogateMeter {
+    fn time_step_s(&self) -> f64 {
+        self.dt
+    }
+    fn time_s(&self) -> f64 {
+        self.t
+    }
+    fn step(&mut self, chain: ChainState, events: &mut MeterEvents) {
+        events.fills.clear();
+        events.discharged.clear();
+        let before = self.chain;
+        self.steps += 1;
+        let t0 = self.t;
+        self.t = self.steps as f64 * self.dt;
+        self.refill();
+        let angle = self.config.chain.angle_deg;
+        for (bar, frac) in self.counter.crossings(&self.device, &before, &chain) {
+            let x = FillInputs {
+                angle_deg: angle,
+                rpm: self.rpm(chain.speed_mps),
+                box_remaining: self.box_remaining.floor(),
+                prev_count: self.prev_count,
+            };
+            let (u, v): (f64, f64) = (self.rng.random(), self.rng.random());
+            let count = self.model.model.draw_count(&x, u, v, self.model.tail_mean).min(self.box_remaining as u32);
+            let tc = t0 + frac * self.dt;
+            if let Some(e) = self.counter.record(tc, bar, count, chain.speed_mps, self.box_remaining as u32) {
+                events.fills.push(e);
+            }
+            self.prev_count = Some(count);
+            self.box_remaining -= count as f64;
+            let at = before.travel_m + frac * (chain.travel_m - before.travel_m) + self.to_top_m;
+            self.in_transit.push_back((at, count));
+        }
+        while self.in_transit.front().is_some_and(|&(at, _)| at <= chain.travel_m) {
+            let (at, n) = self.in_transit.pop_front().expect("checked");
+            let frac = if chain.travel_m > before.travel_m {
+                ((at - before.travel_m) / (chain.travel_m - before.travel_m)).clamp(0.0, 1.0)
+            } else {
+                1.0
+            };
+            events.discharged.extend(std::iter::repeat_n(t0 + frac * self.dt, n as usize));
+        }
+        let all_in = self.generated >= self.config.billets.count as f64;
+        if self.config.feed.mode == FeedMode::Off
+            && all_in
+            && self.t >= self.config.chain.start_s
+            && self.box_remaining < self.config.counting.stop_remaining as f64
+        {
+            self.counter.close(self.t);
+        }
+        self.bar_force_n = if chain.speed_mps > 1e-3 && self.box_remaining >= 1.0 {
+            self.model.bar_force.force_n(self.box_remaining)
+        } else {
+            0.0
+        };
+        self.chain = chain;
+    }
+    fn bar_force_n(&self) -> f64 {
+        self.bar_force_n
+    }
+    fn box_remaining(&self) -> u32 {
+        self.box_remaining.max(0.0) as u32
+    }
+    fn counting_open(&self) -> bool {
+        self.counter.is_open()
+    }
+    fn rake_bars(&self) -> u32 {
+        self.device.bars.len() as u32
+    }
+}
+
+/// Events so far (for tests).
+impl SurrogateMeter {
+    /// Counted bars so far.
+    pub fn events(&self) -> &[FillEvent] {
+        self.counter.events()
+    }
+}
