@@ -252,7 +252,10 @@ mod tests {
     fn names_follow_the_spec() {
         assert_eq!(service_name("default", Stream::Fill), "canetwin/default/fill");
         let all: Vec<String> = Stream::ALL.iter().map(|&s| service_name("x", s)).collect();
-        assert_eq!(all, ["canetwin/x/fill", "canetwin/x/drive", "canetwin/x/alarm", "canetwin/x/sensor", "canetwin/x/actuator"]);
+        assert_eq!(
+            all,
+            ["canetwin/x/fill", "canetwin/x/drive", "canetwin/x/alarm", "canetwin/x/sensor", "canetwin/x/actuator"]
+        );
         assert!(Stream::Fill.has_event() && !Stream::Drive.has_event() && Stream::Alarm.has_event());
     }
 

@@ -341,7 +341,9 @@ impl AlarmConfig {
         if self.multiple_billets < 2 {
             return Err(AlarmConfigError::MultipleBillets(self.multiple_billets));
         }
-        if !(in_unit(self.miss_rate_clear) && in_unit(self.miss_rate_raise) && self.miss_rate_clear <= self.miss_rate_raise)
+        if !(in_unit(self.miss_rate_clear)
+            && in_unit(self.miss_rate_raise)
+            && self.miss_rate_clear <= self.miss_rate_raise)
         {
             return Err(AlarmConfigError::MissRateLevels);
         }
@@ -498,7 +500,8 @@ impl AlarmRules {
         let mut out = AlarmOutputs::new();
         let t = fill.sim_time_ns;
         let bar = fill.bar_index;
-        let at = |kind, state, value: f64| AlarmOut { kind, state, sim_time_ns: t, bar_index: bar, value: value as f32 };
+        let at =
+            |kind, state, value: f64| AlarmOut { kind, state, sim_time_ns: t, bar_index: bar, value: value as f32 };
         let miss = fill.count == 0;
 
         if miss {
@@ -554,7 +557,8 @@ impl AlarmRules {
     pub fn on_drive(&mut self, d: &DriveInput) -> AlarmOutputs {
         let mut out = AlarmOutputs::new();
         let t = d.sim_time_ns;
-        let at = |kind, state, value: f64| AlarmOut { kind, state, sim_time_ns: t, bar_index: NO_BAR, value: value as f32 };
+        let at =
+            |kind, state, value: f64| AlarmOut { kind, state, sim_time_ns: t, bar_index: NO_BAR, value: value as f32 };
 
         // Speed: off while |e| / setpoint is above the level; raised once off for longer than the hold time.
         let (set, est) = (f64::from(d.setpoint_rpm), f64::from(d.estimated_rpm));
@@ -1042,16 +1046,24 @@ mod tests {
             };
             (90.0, est, 0.8, true)
         });
-        assert_alarms(&log, AlarmKind::SpeedDeviation, &[(311, Raised), (400, Cleared), (901, Raised), (1000, Cleared)]);
+        assert_alarms(
+            &log,
+            AlarmKind::SpeedDeviation,
+            &[(311, Raised), (400, Cleared), (901, Raised), (1000, Cleared)],
+        );
         let (v, _) = log.of(AlarmKind::SpeedDeviation);
         assert!((v[0].2 + 0.06).abs() < 1e-6 && (v[2].2 - 0.1).abs() < 1e-6, "{:?}", &v[..4]);
         // Exactly 1 s off is not over 1 s: the sample at since + 1 s does not raise, the next one does.
         let mut r = rules();
         let mut log = Log::new();
-        drive(&mut r, &mut log, 0, 300, MS10, |i| (100.0, if (50..151).contains(&i) { 110.0 } else { 100.0 }, 0.8, true));
+        drive(&mut r, &mut log, 0, 300, MS10, |i| {
+            (100.0, if (50..151).contains(&i) { 110.0 } else { 100.0 }, 0.8, true)
+        });
         assert_eq!(log.count(AlarmKind::SpeedDeviation), 0, "off for samples 50..=150: 1.00 s, not over");
         let mut log = Log::new();
-        drive(&mut r, &mut log, 300, 600, MS10, |i| (100.0, if (350..452).contains(&i) { 110.0 } else { 100.0 }, 0.8, true));
+        drive(&mut r, &mut log, 300, 600, MS10, |i| {
+            (100.0, if (350..452).contains(&i) { 110.0 } else { 100.0 }, 0.8, true)
+        });
         assert_alarms(&log, AlarmKind::SpeedDeviation, &[(451, Raised), (452, Cleared)]);
     }
 
@@ -1195,7 +1207,10 @@ mod tests {
         assert_eq!(s.next_deadline_ns(), Some(1500 * MS));
         assert_eq!(s.check(1499 * MS), None);
         let raised = s.check(1500 * MS).unwrap();
-        assert_eq!((raised.kind, raised.state, raised.value, raised.sim_time_ns), (AlarmKind::Stale, AlarmState::Raised, 0.5, 5));
+        assert_eq!(
+            (raised.kind, raised.state, raised.value, raised.sim_time_ns),
+            (AlarmKind::Stale, AlarmState::Raised, 0.5, 5)
+        );
         assert_eq!(s.check(1600 * MS), None, "raised once");
         assert_eq!(s.next_deadline_ns(), None);
         let cleared = s.on_message(1750 * MS, 6, false).unwrap();

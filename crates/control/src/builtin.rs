@@ -95,6 +95,10 @@ pub struct BuiltinConfig {
     pub open_valve_threshold: f64,
     /// Setpoints under this speed in rpm stop the chain: valve 0, integrator emptied (default 2 rpm, headlands).
     pub min_rpm: f64,
+    /// Leave the safe state by itself when the demand goes off (setpoint under `min_rpm`: the implement is
+    /// lifted at the headland), so the next pass tries again and trips again within `stuck_timeout_s` if
+    /// the sensor is still dead (default true; false: only [`BuiltinController::clear_fault`] clears it).
+    pub rearm_when_off: bool,
 }
 
 impl Default for BuiltinConfig {
@@ -109,6 +113,7 @@ impl Default for BuiltinConfig {
             stuck_timeout_s: 1.0,
             open_valve_threshold: 0.05,
             min_rpm: 2.0,
+            rearm_when_off: true,
         }
     }
 }
@@ -257,6 +262,10 @@ impl Controller for BuiltinController {
         } else {
             self.demanded_at_zero_ns = 0;
         }
+        let was_latched = self.latched;
+        if self.latched && !demanded && self.cfg.rearm_when_off {
+            self.clear_fault();
+        }
         let timeout_ns = (self.cfg.stuck_timeout_s * 1e9) as u64;
         if self.open_without_edge_ns >= timeout_ns || self.demanded_at_zero_ns >= timeout_ns {
             self.latched = true;
@@ -280,7 +289,7 @@ impl Controller for BuiltinController {
             }
             u
         };
-        if self.latched {
+        if self.latched || was_latched {
             out_flags |= flags::SAFE_STATE | flags::SENSOR_FAULT;
         }
         self.last_command = command;

@@ -138,10 +138,18 @@ impl Plant {
     pub fn step(&mut self, t_s: f64, dt_s: f64, valve_command: f64, chain_force_n: f64) {
         debug_assert!(dt_s >= 0.0 && chain_force_n.is_finite());
         self.u = valve_command.clamp(0.0, 1.0);
-        if dt_s > 0.0 {
+        let u = self.command(valve_command);
+        // At rest with the valve shut, the line empty and nothing pushing: every derivative is exactly 0 and
+        // the state stays as it is (a parked chain at a headland costs nothing to simulate).
+        let quiescent = self.stuck
+            && u == 0.0
+            && self.q_v == 0.0
+            && self.p == 0.0
+            && !self.faults.valve_stuck(t_s)
+            && chain_force_n.abs() * self.lever_m() < self.static_friction(0.0);
+        if dt_s > 0.0 && !quiescent {
             let n = (dt_s / MAX_SUBSTEP_S).ceil().max(1.0);
             let h = dt_s / n;
-            let u = self.command(valve_command);
             for i in 0..n as usize {
                 self.substep(t_s + i as f64 * h, h, u, chain_force_n);
             }
@@ -161,6 +169,10 @@ impl Plant {
         if !self.faults.valve_stuck(t) {
             let target = u * pr.valve_max_flow_m3_s;
             self.q_v = target + (q0 - target) * (-h / pr.valve_time_constant_s()).exp();
+            // A closing spool's exponential tail ends: below 1e-12 of the full flow it is shut.
+            if target == 0.0 && self.q_v < 1e-12 * pr.valve_max_flow_m3_s {
+                self.q_v = 0.0;
+            }
         }
         let supply = if self.faults.supply_lost(t) { self.faults.supply_loss_pa } else { pr.supply_pa };
         let relief = pr.relief_pa;
@@ -192,7 +204,9 @@ impl Plant {
         } else {
             0.0
         };
-        self.p = p1;
+        // A stopped motor with a shut valve bleeds the line through the leakage exponentially (20 /s); below
+        // 1 mPa (1e-10 of the working pressure) it is empty.
+        self.p = if self.stuck && self.q_v == 0.0 && p1 < 1e-3 { 0.0 } else { p1 };
         self.omega = w1;
         // Kahan summation of θ.
         let y = 0.5 * h * (w0 + w1) - self.theta_c;

@@ -141,8 +141,12 @@ pub struct ControllerSection {
     pub average_revolution: bool,
     /// No Hall edge for this long with the valve open: safe state (s; default 1.0).
     pub stuck_timeout_s: f64,
-    /// Setpoints below this stop the chain (rpm; default 2).
+    /// Setpoints below this stop the chain (rpm; default 10: the slowest speed the estimators can see,
+    /// 60 / (12 magnets × 0.5 s timeout); slower, the estimate reads 0 and the safe state would trip).
     pub min_rpm: f64,
+    /// Leave the safe state when the demand goes off (a headland), so that the next pass tries again
+    /// (default true).
+    pub rearm_when_off: bool,
 }
 
 impl Default for ControllerSection {
@@ -160,7 +164,8 @@ impl Default for ControllerSection {
             window_s: 0.5,
             average_revolution: false,
             stuck_timeout_s: 1.0,
-            min_rpm: 2.0,
+            min_rpm: 10.0,
+            rearm_when_off: true,
         }
     }
 }

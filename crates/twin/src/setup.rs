@@ -137,6 +137,7 @@ impl Prepared {
             setpoint,
             stuck_timeout_s: c.stuck_timeout_s,
             min_rpm: c.min_rpm,
+            rearm_when_off: c.rearm_when_off,
             ..BuiltinConfig::default()
         };
         BuiltinController::with_estimator(cfg, estimator(c, magnets, timer_hz))

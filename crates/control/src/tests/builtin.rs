@@ -290,3 +290,35 @@ fn revolution_average_in_the_loop_oscillates() {
     }
     assert!(hi - lo > 6.0, "{lo}..{hi}");
 }
+
+/// A latched safe state clears when the demand goes off (the implement is lifted at a headland) and trips
+/// again on the next pass if the sensor is still silent; with `rearm_when_off = false` it stays latched.
+#[test]
+fn safe_state_rearms_when_the_demand_goes_off() {
+    for rearm in [true, false] {
+        let mut c = BuiltinController::new(BuiltinConfig { rearm_when_off: rearm, ..Default::default() });
+        let frame = |seq: u64, sp: f32| SensorFrame {
+            seq,
+            period_ns: 10_000_000,
+            timer_hz: 1_000_000,
+            timer_now: (seq * 10_000) as u32,
+            setpoint_rpm: sp,
+            ..Default::default()
+        };
+        // 1.5 s demanded with no edge at all: latched.
+        for k in 0..150 {
+            c.step(&frame(k, 90.0));
+        }
+        assert!(c.in_safe_state());
+        // The demand goes off for a moment.
+        c.step(&frame(150, 0.0));
+        assert_eq!(c.in_safe_state(), !rearm);
+        // The next pass: the command opens again (feed-forward), then the silent sensor trips it again.
+        let u = c.step(&frame(151, 90.0)).valve_command;
+        assert_eq!(u > 0.0, rearm);
+        for k in 152..300 {
+            c.step(&frame(k, 90.0));
+        }
+        assert!(c.in_safe_state());
+    }
+}
