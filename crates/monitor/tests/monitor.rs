@@ -22,6 +22,13 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+/// The tests of this file run one at a time: creating a node cleans up every dead node of the domain, so a
+/// test that creates one would take the killed twin of another test away before its monitor finds it stale.
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static SERIAL: Mutex<()> = Mutex::new(());
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn instance() -> String {
     static N: AtomicU32 = AtomicU32::new(0);
     format!("test-mon-{}-{}", std::process::id(), N.fetch_add(1, Ordering::Relaxed))
@@ -139,6 +146,7 @@ fn count_of(i: u64) -> u32 {
 
 #[test]
 fn every_miss_is_flagged_once_and_nothing_is_lost() {
+    let _serial = serial();
     const BARS: u64 = 5000;
     let inst = instance();
     // A client of the alarm stream, as an HMI would be.
@@ -273,6 +281,7 @@ fn every_miss_is_flagged_once_and_nothing_is_lost() {
 
 #[test]
 fn gaps_are_counted_and_a_new_run_is_not_a_gap() {
+    let _serial = serial();
     let inst = instance();
     let mon = start_monitor(&inst, Some(1));
     // A hand-driven publisher, to lose messages on purpose.
@@ -352,6 +361,7 @@ fn child_twin_process() {
 
 #[test]
 fn a_killed_twin_is_stale_then_lost_and_a_restarted_one_is_followed() {
+    let _serial = serial();
     let inst = instance();
     let mon = start_monitor(&inst, Some(1));
     let mut child = spawn_child_twin(&inst);
@@ -409,6 +419,7 @@ fn spawn_child_twin(inst: &str) -> std::process::Child {
 
 #[test]
 fn a_twin_cleaned_up_by_its_successor_is_lost_before_it_is_stale() {
+    let _serial = serial();
     // The stale deadline is far away: only iceoryx2's notifier-dead event can tell the monitor here.
     let inst = instance();
     let mon = start_monitor_with(&inst, Some(1), |o| o.stale_after = Duration::from_secs(30));
@@ -448,6 +459,7 @@ fn child_monitor_process() {
 
 #[test]
 fn sigterm_ends_the_monitor_cleanly_with_a_summary() {
+    let _serial = serial();
     let inst = instance();
     let mut child = Command::new(std::env::current_exe().unwrap())
         .args(["child_monitor_process", "--exact", "--nocapture", "--test-threads=1", "-q"])
