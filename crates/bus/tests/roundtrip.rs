@@ -20,6 +20,13 @@ use std::path::Path;
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
+/// The tests of this file run one at a time, so that `nothing_is_left_behind_after_drop` can compare the shared
+/// folders before and after without other tests' files coming and going.
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn instance() -> String {
     static N: AtomicU32 = AtomicU32::new(0);
     format!("test-bus-{}-{}", std::process::id(), N.fetch_add(1, Ordering::Relaxed))
@@ -62,6 +69,7 @@ fn period(k: u64) -> cosim::DriveSample {
 
 #[test]
 fn fill_and_drive_round_trip_every_field() {
+    let _serial = serial();
     let inst = instance();
     let node = create_node("test-subscriber", true).unwrap();
     let fill_service = open_pubsub::<FillEvent>(&node, &inst).unwrap();
@@ -152,6 +160,7 @@ fn fill_and_drive_round_trip_every_field() {
 
 #[test]
 fn alarm_sensor_and_actuator_payloads_round_trip() {
+    let _serial = serial();
     fn round_trip<T: StreamPayload + PartialEq>(inst: &str, msgs: &[T]) {
         let node = create_node("test-generic", true).unwrap();
         let service: PubSub<T> = open_pubsub::<T>(&node, inst).unwrap();
@@ -213,6 +222,7 @@ fn alarm_sensor_and_actuator_payloads_round_trip() {
 
 #[test]
 fn finish_waits_for_the_subscribers_acknowledgement() {
+    let _serial = serial();
     let inst = instance();
     let (ready_tx, ready_rx) = std::sync::mpsc::channel();
     let inst2 = inst.clone();
@@ -258,6 +268,7 @@ fn finish_waits_for_the_subscribers_acknowledgement() {
 
 #[test]
 fn overflow_drops_the_oldest_and_never_blocks_the_twin() {
+    let _serial = serial();
     let inst = instance();
     let node = create_node("test-slow-subscriber", true).unwrap();
     let fill = open_pubsub::<FillEvent>(&node, &inst).unwrap();
@@ -282,6 +293,7 @@ fn overflow_drops_the_oldest_and_never_blocks_the_twin() {
 
 #[test]
 fn one_twin_per_instance() {
+    let _serial = serial();
     let inst = instance();
     let first = BusSink::open(&inst, SinkOptions::default()).unwrap();
     match BusSink::open(&inst, SinkOptions::default()) {
@@ -332,6 +344,7 @@ struct Renamed {
 
 #[test]
 fn iceoryx2_checks_type_name_and_size_only() {
+    let _serial = serial();
     let inst = instance();
     let node = create_node("test-layout", true).unwrap();
     let _fill = open_pubsub::<FillEvent>(&node, &inst).unwrap();
@@ -360,7 +373,19 @@ fn files_under(dir: &Path, out: &mut Vec<String>) {
 
 #[test]
 fn nothing_is_left_behind_after_drop() {
+    let _serial = serial();
     let inst = instance();
+    // iceoryx2 keeps static configs under /tmp/iceoryx2 and shared memory (data segments, dynamic configs) in
+    // /dev/shm; its one global management segment per domain and version stays by design.
+    let snapshot = || {
+        let mut files = Vec::new();
+        files_under(Path::new("/tmp/iceoryx2"), &mut files);
+        files_under(Path::new("/dev/shm"), &mut files);
+        files.retain(|f| f.contains("iox2_") && !f.ends_with(".global_mgmt"));
+        files.sort();
+        files
+    };
+    let before = snapshot();
     let (hashes, node_ids) = {
         let node = create_node("test-cleanup", true).unwrap();
         let fill = open_pubsub::<FillEvent>(&node, &inst).unwrap();
@@ -390,6 +415,7 @@ fn nothing_is_left_behind_after_drop() {
         let mut files = Vec::new();
         files_under(Path::new("/tmp/iceoryx2"), &mut files);
         assert!(files.iter().any(|f| f.contains(&hashes[0])), "the live service has files under /tmp/iceoryx2");
+        assert!(snapshot().len() > before.len() + 5, "the live ports have shared memory");
         sink.finish().unwrap();
         (hashes, node_ids)
     };
@@ -410,4 +436,5 @@ fn nothing_is_left_behind_after_drop() {
         let left: Vec<_> = files.iter().filter(|f| f.contains(&dec) || f.contains(&hex)).collect();
         assert!(left.is_empty(), "node files left: {left:?}");
     }
+    assert_eq!(snapshot(), before, "files left in /tmp/iceoryx2 or /dev/shm");
 }

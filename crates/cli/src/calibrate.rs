@@ -8,7 +8,8 @@ use anyhow::{Context, Result, bail};
 use canetwin_meter::config::SeedFillingConfig;
 use canetwin_meter::stats::chi_square_sf;
 use canetwin_meter::surrogate::{
-    BarForceModel, CALIBRATED_FEATURES, CATEGORIES, DesignPoint, FORMAT, FillInputs, FillModel, FitReport, SurrogateFile,
+    BarForceModel, CALIBRATED_FEATURES, CATEGORIES, DesignPoint, FORMAT, FillInputs, FillModel, FitReport,
+    SurrogateFile,
 };
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
@@ -58,6 +59,9 @@ pub struct Args {
     quiet: bool,
 }
 
+/// A run's bars with their inputs, and its load samples (billets in the box, mean bar force (N)).
+type RunData = (Vec<(FillInputs, u32)>, Vec<(f64, f64)>);
+
 /// The bars' load samples of a calibration run (billets in the box, mean force (N) over 0.1 s, while the
 /// chain runs), written beside its trial folder so that the run can be reused.
 const BAR_FORCE_CSV: &str = "bar_force.csv";
@@ -65,13 +69,7 @@ const BAR_FORCE_CSV: &str = "bar_force.csv";
 /// A finished calibration run in `dir` for this design point (its trial reads back, same angle, chain
 /// speed and seed): its bars and load samples, so that an interrupted or extended calibration does not
 /// run it again. `None` when it has to be run.
-fn reuse(
-    dir: &Path,
-    angle: f64,
-    rpm: f64,
-    seed: u64,
-    cfg: &SeedFillingConfig,
-) -> Result<Option<(Vec<(FillInputs, u32)>, Vec<(f64, f64)>)>> {
+fn reuse(dir: &Path, angle: f64, rpm: f64, seed: u64, cfg: &SeedFillingConfig) -> Result<Option<RunData>> {
     let Ok(t) = canetwin_trial::Trial::read(dir) else { return Ok(None) };
     let same_seed = t.meta.provenance.as_ref().and_then(|p| p.seed) == Some(seed);
     let same_speed = t.fills.iter().all(|f| f.chain_speed_mps.is_some_and(|v| (rpm_of(cfg, v) - rpm).abs() < 1e-6));
@@ -281,7 +279,10 @@ fn trial_dirs(dirs: &[PathBuf]) -> Result<Vec<PathBuf>> {
         walk(d, &mut out)?;
     }
     if out.is_empty() {
-        bail!("no trial folders (with trial.toml) under {}", dirs.iter().map(|d| d.display().to_string()).collect::<Vec<_>>().join(", "));
+        bail!(
+            "no trial folders (with trial.toml) under {}",
+            dirs.iter().map(|d| d.display().to_string()).collect::<Vec<_>>().join(", ")
+        );
     }
     Ok(out)
 }
@@ -289,7 +290,9 @@ fn trial_dirs(dirs: &[PathBuf]) -> Result<Vec<PathBuf>> {
 /// Held-out validation: per condition (angle, rpm), the DEM's pooled Sq, Se, Sm and count histogram
 /// against the surrogate's, each bar predicted from its own inputs (box level, previous count).
 pub fn validate(file: &SurrogateFile, cfg: &SeedFillingConfig, dirs: &[PathBuf]) -> Result<Value> {
-    let mut groups: Vec<((f64, f64), Vec<(FillInputs, u32)>, usize)> = Vec::new();
+    // (angle, rpm), the bars, the runs.
+    type Group = ((f64, f64), Vec<(FillInputs, u32)>, usize);
+    let mut groups: Vec<Group> = Vec::new();
     for dir in trial_dirs(dirs)? {
         let t = canetwin_trial::Trial::read(&dir)?;
         let speeds: Vec<f64> = t.fills.iter().filter_map(|f| f.chain_speed_mps).collect();
@@ -363,9 +366,8 @@ pub fn validate(file: &SurrogateFile, cfg: &SeedFillingConfig, dirs: &[PathBuf])
 }
 
 fn validation_table(v: &Value) -> String {
-    let mut s = String::from(
-        "angle  rpm   bars   Sq DEM/sur     Se DEM/sur     Sm DEM/sur     chi2 (df) p      verdict\n",
-    );
+    let mut s =
+        String::from("angle  rpm   bars   Sq DEM/sur     Se DEM/sur     Sm DEM/sur     chi2 (df) p      verdict\n");
     for r in v["conditions"].as_array().into_iter().flatten() {
         let f = |k: &str, m: &str| r[k][m].as_f64().unwrap_or(f64::NAN) * 100.0;
         s.push_str(&format!(

@@ -1,10 +1,11 @@
 //! `canetwin`: the command-line face of the sugarcane billet seed-meter digital twin.
 
 mod analyze;
-mod calibrate;
 mod bench;
+mod calibrate;
 mod fill;
 mod impact;
+mod monitor;
 mod output;
 mod pool;
 mod progress;
@@ -50,6 +51,9 @@ enum Verb {
     /// seeds, in parallel), the ordered-logit count model and the bars' load fitted to them; with
     /// --validate, the held-out comparison per condition.
     Calibrate(calibrate::Args),
+    /// The real-time monitor process: a twin's fill and drive streams over iceoryx2, the alarm rules,
+    /// alarms and summaries on stdout (`--json`: one JSON object per line) and on the alarm service.
+    Monitor(monitor::Args),
 }
 
 fn main() -> ExitCode {
@@ -63,6 +67,7 @@ fn main() -> ExitCode {
         Verb::Analyze(a) => analyze::run(a),
         Verb::Twin(a) => twin::run(*a),
         Verb::Calibrate(a) => calibrate::run(a),
+        Verb::Monitor(a) => monitor::run(a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

@@ -48,3 +48,14 @@ pub fn rayon_pool(threads: Option<usize>) -> anyhow::Result<rayon::ThreadPool> {
     }
     Ok(rayon::ThreadPoolBuilder::new().num_threads(n).build()?)
 }
+
+/// Sizes rayon's global pool (for runs that must stay on the calling thread, e.g. holding iceoryx2 ports,
+/// which are not `Send`); returns the thread count. Only the first call in a process sizes it.
+pub fn global_pool(threads: Option<usize>) -> anyhow::Result<usize> {
+    let n = threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+    if n == 0 {
+        anyhow::bail!("--threads must be at least 1");
+    }
+    let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
+    Ok(rayon::current_num_threads())
+}

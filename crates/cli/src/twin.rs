@@ -82,6 +82,23 @@ pub struct Args {
     /// A drive.csv row this often (s, a multiple of the control period); overrides [twin] record_every_s.
     #[arg(long = "record-every")]
     pub record_every: Option<f64>,
+    /// Publish every fill event and drive sample on the iceoryx2 bus (`canetwin/<instance>/fill`, `drive`).
+    #[arg(long)]
+    pub publish: bool,
+    /// The bus instance (default `default`; with --with-monitor and no instance, a fresh one per run).
+    #[arg(long)]
+    pub instance: Option<String>,
+    /// Start the monitor (`canetwin monitor`) as a child process on the same instance, show its alarms,
+    /// and publish to it: the whole system in one command.
+    #[arg(long = "with-monitor")]
+    pub with_monitor: bool,
+    /// With --publish: wait up to this long (s) for a subscriber (e.g. a monitor started just before)
+    /// before running, so that it sees the run from its first bar.
+    #[arg(long = "wait-subscriber")]
+    pub wait_subscriber: Option<f64>,
+    /// With --with-monitor: the monitor prints JSON lines.
+    #[arg(long = "monitor-json")]
+    pub monitor_json: bool,
     /// Pace simulated time to the wall clock; lag and overruns are reported.
     #[arg(long)]
     pub realtime: bool,
@@ -185,15 +202,24 @@ pub fn prepare(a: &Args) -> Result<Prepared> {
     Ok(Prepared::new(l, meter, a.profile.as_deref())?)
 }
 
-/// Progress bar and Ctrl-C.
+/// Progress bar, Ctrl-C, and the bus when publishing.
 struct Progress {
     pb: indicatif::ProgressBar,
     bars: usize,
+    bus: Option<canetwin_bus::BusSink>,
 }
 
 impl TwinSink for Progress {
-    fn fill(&mut self, _e: &canetwin_meter::counter::FillEvent, _open: bool) {
+    fn fill(&mut self, e: &canetwin_meter::counter::FillEvent, open: bool) {
         self.bars += 1;
+        if let Some(b) = self.bus.as_mut() {
+            b.fill(e, open);
+        }
+    }
+    fn drive(&mut self, s: &DriveSample) {
+        if let Some(b) = self.bus.as_mut() {
+            b.drive(s);
+        }
     }
     fn progress(&mut self, t_s: f64, _end_s: f64) -> bool {
         self.pb.set_position((t_s * 10.0).round() as u64);
@@ -214,15 +240,76 @@ pub fn run(a: Args) -> Result<()> {
     }
     let out = &a.trial_out;
     ensure_dir(out)?;
-    let pool = progress::rayon_pool(a.threads)?;
-    let threads = pool.current_num_threads();
+    // The DEM's threads come from rayon's global pool: the run stays on this thread, which holds the bus
+    // ports (iceoryx2's ports are not `Send`).
+    let threads = progress::global_pool(a.threads)?;
     progress::install_stop_handler();
     let end = p.twin.config.twin.duration_s;
     let pb = progress::bar((end * 10.0).round() as u64, a.quiet, "twin", "ds");
     let mut controller = p.builtin_controller();
-    let mut sink = Progress { pb: pb.clone(), bars: 0 };
-    let o = pool.install(|| p.run(&mut controller, &mut sink))?;
+    let instance = match (&a.instance, a.with_monitor) {
+        (Some(i), _) => i.clone(),
+        (None, true) => format!("twin-{}", std::process::id()),
+        (None, false) => canetwin_bus::DEFAULT_INSTANCE.to_string(),
+    };
+    let bus = if a.publish || a.with_monitor {
+        let opts = canetwin_bus::SinkOptions { realtime: p.twin.config.twin.realtime, ..Default::default() };
+        Some(canetwin_bus::BusSink::open(&instance, opts).with_context(|| format!("bus instance `{instance}`"))?)
+    } else {
+        None
+    };
+    let mut monitor = None;
+    if a.with_monitor {
+        let mut cmd = std::process::Command::new(std::env::current_exe().context("cannot find this program")?);
+        cmd.args(["monitor", "--instance", &instance, "--runs", "1"]);
+        if a.monitor_json {
+            cmd.arg("--json");
+        }
+        monitor = Some(cmd.spawn().context("cannot start the monitor")?);
+        // Publish only once the monitor listens, so that it sees the run from its first bar.
+        let t0 = std::time::Instant::now();
+        while bus.as_ref().is_some_and(|b| b.fill_subscribers() == 0) {
+            if t0.elapsed() > std::time::Duration::from_secs(10) {
+                if let Some(mut m) = monitor.take() {
+                    let _ = m.kill();
+                    let _ = m.wait();
+                }
+                bail!("the monitor did not connect to `{instance}` within 10 s");
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+    }
+    if let (Some(w), Some(b)) = (a.wait_subscriber, bus.as_ref()) {
+        let t0 = std::time::Instant::now();
+        while b.fill_subscribers() == 0 && t0.elapsed().as_secs_f64() < w {
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        if b.fill_subscribers() == 0 {
+            bail!("no subscriber on `{instance}` within {w} s (--wait-subscriber)");
+        }
+    }
+    let mut sink = Progress { pb: pb.clone(), bars: 0, bus };
+    let o = p.run(&mut controller, &mut sink);
     pb.finish_and_clear();
+    let finished = sink.bus.take().map(|b| b.finish());
+    if let Some(mut m) = monitor {
+        // The monitor ends after the run's END_OF_RUN; give it a moment, then stop it.
+        let t0 = std::time::Instant::now();
+        while m.try_wait().ok().flatten().is_none() && t0.elapsed() < std::time::Duration::from_secs(5) {
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        if m.try_wait().ok().flatten().is_none() {
+            let _ = m.kill();
+        }
+        let _ = m.wait();
+    }
+    let o = o?;
+    if let Some(r) = finished {
+        let r = r.context("closing the bus")?;
+        if !a.quiet {
+            eprintln!("twin: published run {} on `{instance}`", r.run_id);
+        }
+    }
     write_outputs(&p, &o, out, threads)?;
     if !a.quiet {
         let r = p.row_stats(&o);

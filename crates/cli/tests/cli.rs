@@ -185,7 +185,20 @@ fn calibrate_writes_a_surrogate_the_twin_can_use() {
     let out = tmp("calibrate");
     let file = out.join("s.toml");
     let o = bin()
-        .args(["calibrate", "--angles", "117", "--rpm", "90", "--repeats", "2", "--billets", "60", "--end-time", "12", "--quiet"])
+        .args([
+            "calibrate",
+            "--angles",
+            "117",
+            "--rpm",
+            "90",
+            "--repeats",
+            "2",
+            "--billets",
+            "60",
+            "--end-time",
+            "12",
+            "--quiet",
+        ])
         .arg("--out")
         .arg(&file)
         .arg("--runs-dir")
@@ -219,4 +232,56 @@ fn calibrate_writes_a_surrogate_the_twin_can_use() {
     // A bad flag is an error, not a panic.
     let o = bin().args(["calibrate", "--rpm", "0", "--out"]).arg(out.join("x.toml")).output().unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--rpm"));
+}
+
+/// The twin (surrogate, thousands of bars) and the monitor as two real processes on a unique instance:
+/// every bar with 0 billets in the twin's fills.csv is flagged `miss` exactly once, nothing else is a
+/// miss, nothing is lost, and the summary's counts match the trial.
+#[test]
+fn twin_and_monitor_processes_flag_every_miss_exactly_once() {
+    let out = tmp("e2e");
+    let instance = format!("e2e-{}", std::process::id());
+    let mut monitor = Command::new(env!("CARGO_BIN_EXE_canetwin"))
+        .args(["monitor", "--json", "--runs", "1", "--instance", &instance])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Read the monitor's output while the twin runs: a full pipe would stall the monitor.
+    let mut stdout = monitor.stdout.take().unwrap();
+    let reader = std::thread::spawn(move || {
+        let mut s = String::new();
+        std::io::Read::read_to_string(&mut stdout, &mut s).unwrap();
+        s
+    });
+    let o = bin()
+        .args(["twin", "--fidelity", "surrogate", "--duration", "900", "--feed-level", "150", "--quiet"])
+        .args(["--publish", "--wait-subscriber", "10", "--instance", &instance, "--trial-out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(monitor.wait().unwrap().success());
+    let text = reader.join().unwrap();
+    let lines: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let t = canetwin_trial::Trial::read(&out).unwrap();
+    assert!(t.fills.len() > 3000, "{} bars", t.fills.len());
+    let zero_rows: Vec<u64> =
+        t.fills.iter().enumerate().filter(|(_, f)| f.count == 0).map(|(k, _)| k as u64 + 1).collect();
+    let mut misses: Vec<u64> =
+        lines.iter().filter(|l| l["kind"] == "miss").map(|l| l["fill_seq"].as_u64().unwrap()).collect();
+    misses.sort_unstable();
+    assert!(!zero_rows.is_empty());
+    assert_eq!(misses, zero_rows, "every empty bar flagged once, nothing else");
+    let summary = lines.iter().rfind(|l| l["kind"] == "summary").expect("a summary");
+    assert_eq!(summary["lost"], 0);
+    assert_eq!(summary["bars"].as_u64().unwrap() as usize, t.fills.len());
+    assert_eq!(summary["misses"].as_u64().unwrap() as usize, zero_rows.len());
+    for l in lines.iter().filter(|l| l["kind"] != "summary") {
+        for k in
+            ["kind", "state", "seq", "run_id", "fill_seq", "bar_index", "sim_time_s", "value", "unit", "latency_us"]
+        {
+            assert!(l.get(k).is_some(), "alarm line without {k}: {l}");
+        }
+    }
 }

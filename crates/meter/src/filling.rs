@@ -120,7 +120,9 @@ pub struct SeedFilling {
 /// The DEM world with the device in it (no billets yet), the device, its fill counter and the material
 /// ids: what a seed-filling run starts from, and the geometry (bars, counting line) a model without
 /// billets needs.
-pub fn build_device(config: &SeedFillingConfig) -> Result<(DemWorld, Device, FillCounter, DeviceMaterials), DeviceError> {
+pub fn build_device(
+    config: &SeedFillingConfig,
+) -> Result<(DemWorld, Device, FillCounter, DeviceMaterials), DeviceError> {
     let (mats, ids) = material_table(&config.materials, &config.contact);
     // Anything far outside the device has escaped (a billet thrown sideways): remove it.
     let domain = Aabb::new(Vec3::new(-3.0, -3.0, -2.0), Vec3::new(3.0, 3.0, 3.0));

@@ -35,15 +35,36 @@ pub struct FillInputs {
 /// `speed` v, `fill` f, `fill2` f², `fill3` f³, `angle_fill` a f, `speed_fill` v f, `angle2` a², `speed2`
 /// v², `prev` min(c, 4)/4, `prev0` [c = 0], `prev_hi` [c ≥ 3], `prev0_fill` [c = 0] f.
 pub const KNOWN_FEATURES: [&str; 13] = [
-    "angle", "speed", "fill", "fill2", "fill3", "angle_fill", "speed_fill", "angle2", "speed2", "prev", "prev0",
-    "prev_hi", "prev0_fill",
+    "angle",
+    "speed",
+    "fill",
+    "fill2",
+    "fill3",
+    "angle_fill",
+    "speed_fill",
+    "angle2",
+    "speed2",
+    "prev",
+    "prev0",
+    "prev_hi",
+    "prev0_fill",
 ];
 
 /// The features `canetwin calibrate` fits. Chosen on held-out DEM runs (112° and 117° at 75 and 90 rpm):
 /// the indicator terms of the previous count capture the runs of empty bars when the bed jams; more
 /// speed terms only fitted the calibration runs' noise.
 pub const CALIBRATED_FEATURES: [&str; 12] = [
-    "angle", "speed", "fill", "fill2", "fill3", "angle_fill", "speed_fill", "angle2", "prev", "prev0", "prev_hi",
+    "angle",
+    "speed",
+    "fill",
+    "fill2",
+    "fill3",
+    "angle_fill",
+    "speed_fill",
+    "angle2",
+    "prev",
+    "prev0",
+    "prev_hi",
     "prev0_fill",
 ];
 
@@ -254,7 +275,12 @@ impl FillModel {
             cuts[k] = cuts[k - 1] + theta[d + k].exp();
         }
         Ok((
-            Self { features: features.iter().map(|s| s.to_string()).collect(), beta: theta[..d].to_vec(), cuts, prev_default },
+            Self {
+                features: features.iter().map(|s| s.to_string()).collect(),
+                beta: theta[..d].to_vec(),
+                cuts,
+                prev_default,
+            },
             iterations,
         ))
     }
@@ -457,7 +483,8 @@ mod tests {
             let angle = [97.0, 107.0, 117.0, 127.0][rng.random_range(0..4)];
             let mut prev = None;
             for k in 0..100 {
-                let x = FillInputs { angle_deg: angle, rpm: 90.0, box_remaining: 200.0 - 2.0 * k as f64, prev_count: prev };
+                let x =
+                    FillInputs { angle_deg: angle, rpm: 90.0, box_remaining: 200.0 - 2.0 * k as f64, prev_count: prev };
                 let c = m.draw_category(&x, rng.random());
                 data.push((x, c));
                 prev = Some(c);
@@ -470,15 +497,20 @@ mod tests {
         for (c, t) in fit.cuts.iter().zip(&m.cuts) {
             assert!((c - t).abs() < 0.25, "{:?} vs {:?}", fit.cuts, m.cuts);
         }
-        assert!(fit.log_likelihood(&data) >= m.log_likelihood(&data) - 1e-6, "the MLE is at least as likely as the truth");
+        assert!(
+            fit.log_likelihood(&data) >= m.log_likelihood(&data) - 1e-6,
+            "the MLE is at least as likely as the truth"
+        );
     }
 
     #[test]
     fn bar_force_fit_is_exact_on_a_quadratic() {
-        let s: Vec<(f64, f64)> = (0..=20).map(|k| {
-            let n = 10.0 * k as f64;
-            (n, 1.0 + 3.0 * n / 200.0 - 0.5 * (n / 200.0).powi(2))
-        }).collect();
+        let s: Vec<(f64, f64)> = (0..=20)
+            .map(|k| {
+                let n = 10.0 * k as f64;
+                (n, 1.0 + 3.0 * n / 200.0 - 0.5 * (n / 200.0).powi(2))
+            })
+            .collect();
         let m = BarForceModel::fit(&s);
         for (c, t) in m.coefficients.iter().zip([1.0, 3.0, -0.5]) {
             assert!((c - t).abs() < 1e-9);

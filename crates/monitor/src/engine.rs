@@ -100,6 +100,7 @@ impl Engine {
     }
 
     /// Whether a run is being followed.
+    #[cfg(test)]
     pub(crate) fn active_run(&self) -> Option<u64> {
         self.run.as_ref().map(|r| r.run_id)
     }

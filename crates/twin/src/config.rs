@@ -312,7 +312,8 @@ impl TwinConfig {
             let src = Source::read(&path)?;
             (src.path, src.text)
         };
-        let file = SurrogateFile::parse(&name, &text).map_err(|message| twin_source.invalid("twin.surrogate", message))?;
+        let file =
+            SurrogateFile::parse(&name, &text).map_err(|message| twin_source.invalid("twin.surrogate", message))?;
         Ok((file, name))
     }
 

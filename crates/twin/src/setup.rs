@@ -198,7 +198,8 @@ impl Prepared {
     pub fn surrogate_matches_meter(&self) -> Result<bool, SetupError> {
         use sha2::Digest;
         let (file, _) = self.twin.config.surrogate(&self.twin.source)?;
-        let sha: String = sha2::Sha256::digest(self.meter.source.text.as_bytes()).iter().map(|b| format!("{b:02x}")).collect();
+        let sha: String =
+            sha2::Sha256::digest(self.meter.source.text.as_bytes()).iter().map(|b| format!("{b:02x}")).collect();
         Ok(file.config_sha256 == sha)
     }
 
@@ -241,10 +242,7 @@ impl Prepared {
         if let Some(s0) = start {
             out.push((to_twin(s0), to_twin(p.duration_s())));
         }
-        out.into_iter()
-            .map(|(a, b)| (a.max(r.start_s), b.min(o.sim_time_s)))
-            .filter(|(a, b)| b > a)
-            .collect()
+        out.into_iter().map(|(a, b)| (a.max(r.start_s), b.min(o.sim_time_s))).filter(|(a, b)| b > a).collect()
     }
 
     /// The row's statistics per working pass: billets that landed from the pass's start to its end plus

@@ -335,7 +335,7 @@ fn realtime_paces_to_the_wall_clock() {
     let o = run(&p);
     let wall = t0.elapsed().as_secs_f64();
     eprintln!("realtime: 1 s simulated in {wall:.3} s; {:?}", o.pacing);
-    assert!(o.pacing.realtime && wall >= 0.99 && wall < 3.0, "{wall} s");
+    assert!(o.pacing.realtime && (0.99..3.0).contains(&wall), "{wall} s");
 }
 
 /// Open loop (`imposed`): the demanded rpm is put on the wheel directly, no hydraulics; the Hall sensor
