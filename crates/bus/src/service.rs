@@ -121,6 +121,9 @@ pub fn create_node(name: &str, handle_signals: bool) -> Result<Node<ipc::Service
     let node_name = NodeName::new(name).map_err(|e| BusError::Node { name: name.to_owned(), detail: detail(e) })?;
     let mode =
         if handle_signals { SignalHandlingMode::HandleTerminationRequests } else { SignalHandlingMode::Disabled };
+    // iceoryx2 warns on stderr that it runs on its built-in default config (which this project wants: see
+    // spec/bus.md on config files); errors still show, and IOX2_LOG_LEVEL overrides.
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     NodeBuilder::new()
         .name(&node_name)
         .signal_handling_mode(mode)
