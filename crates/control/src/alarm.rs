@@ -656,7 +656,10 @@ impl GapDetector {
     /// Checks one message's `run_id` and `seq`.
     pub fn check(&mut self, run_id: u64, seq: u64) -> SeqCheck {
         if self.run_id != Some(run_id) {
-            *self = Self { run_id: Some(run_id), next_seq: seq.wrapping_add(1), received: 1, lost: 0 };
+            // Every stream's `seq` starts at 1: a run first seen at seq n lost its first n − 1 messages (a
+            // burst that overflowed the buffer before the first drain, or a monitor that joined late).
+            *self =
+                Self { run_id: Some(run_id), next_seq: seq.wrapping_add(1), received: 1, lost: seq.saturating_sub(1) };
             return SeqCheck::NewRun;
         }
         if seq < self.next_seq {
@@ -1181,14 +1184,17 @@ mod tests {
     fn gap_detector_counts_lost_messages_per_run() {
         let mut g = GapDetector::new();
         assert_eq!(g.run_id(), None);
-        assert_eq!(g.check(7, 100), SeqCheck::NewRun, "a monitor joining late: the first seq is no gap");
+        // A run first seen at seq 100 (a monitor joining late, or a burst that overflowed before the first
+        // drain): a new run, and the 99 messages before it were not seen.
+        assert_eq!(g.check(7, 100), SeqCheck::NewRun);
+        assert_eq!(g.lost(), 99);
         assert_eq!(g.check(7, 101), SeqCheck::InOrder);
         assert_eq!(g.check(7, 104), SeqCheck::Gap { lost: 2 });
         assert_eq!(g.check(7, 105), SeqCheck::InOrder);
         assert_eq!(g.check(7, 105), SeqCheck::Repeated);
         assert_eq!(g.check(7, 90), SeqCheck::Repeated);
         assert_eq!(g.check(7, 106), SeqCheck::InOrder);
-        assert_eq!((g.received(), g.lost()), (5, 2));
+        assert_eq!((g.received(), g.lost()), (5, 99 + 2));
         // A restarted twin: a new run_id starting at 1 is a new run, not a gap and not a repeat.
         assert_eq!(g.check(8, 1), SeqCheck::NewRun);
         assert_eq!((g.run_id(), g.received(), g.lost()), (Some(8), 1, 0));

@@ -518,3 +518,35 @@ fn sigterm_ends_the_monitor_cleanly_with_a_summary() {
     assert_eq!(monitors, 0);
     sink.finish().unwrap();
 }
+
+/// A burst of 100,000 fill events at full speed (no pause, far beyond the 4096-message buffers): the
+/// monitor's count is exact whatever it could keep up with: bars seen + lost = bars sent, and the misses
+/// it reports are exactly the empty bars among those it saw.
+#[test]
+fn a_burst_of_100k_events_is_counted_exactly() {
+    let _serial = serial();
+    const BARS: u64 = 100_000;
+    let inst = instance();
+    let mon = start_monitor(&inst, Some(1));
+    let mut sink = BusSink::open(&inst, SinkOptions::default()).unwrap();
+    wait_for_subscriber(&sink);
+    for i in 0..BARS {
+        sink.fill(&bar(i, count_of(i)), true);
+    }
+    let _ = sink.finish().unwrap();
+    let report = mon.handle.join().unwrap();
+    assert_eq!(report.exit, ExitReason::MaxRuns);
+    let lines = mon.out.lines();
+    let summary = of_kind(&lines, "summary").last().copied().expect("a summary").clone();
+    let (bars, lost) = (summary["bars"].as_u64().unwrap(), summary["lost"].as_u64().unwrap());
+    eprintln!("burst of {BARS}: {bars} seen, {lost} lost");
+    assert_eq!(bars + lost, BARS, "{summary}");
+    // Every miss reported is an empty bar (by its seq), each at most once.
+    let mut seen = std::collections::HashSet::new();
+    for m in of_kind(&lines, "miss") {
+        let seq = m["fill_seq"].as_u64().unwrap();
+        assert_eq!(count_of(seq - 1), 0, "seq {seq} was not empty");
+        assert!(seen.insert(seq), "seq {seq} flagged twice");
+    }
+    assert_eq!(summary["misses"].as_u64().unwrap() as usize, seen.len());
+}
