@@ -5,6 +5,7 @@ use crate::fill::sha256_hex;
 use crate::output::{ensure_dir, write_json};
 use crate::progress;
 use anyhow::{Context, Result, bail};
+use canetwin_control::Controller;
 use canetwin_meter::config::{FeedMode, ScenarioConfig};
 use canetwin_plot::{Chart, Series, SeriesKind};
 use canetwin_twin::config::{Fidelity, TwinConfig};
@@ -68,9 +69,15 @@ pub struct Args {
     /// Impose the demanded speed on the wheel (open loop) instead of following it through the controller.
     #[arg(long = "open-loop")]
     pub open_loop: bool,
-    /// The controller: `builtin` (the firmware-style PI of crates/control).
-    #[arg(long, default_value = "builtin", value_parser = ["builtin"])]
+    /// The controller: `builtin` (the firmware-style PI of crates/control) or `external` (another process in
+    /// lock-step over iceoryx2 on `canetwin/<instance>/sensor` and `actuator`, e.g.
+    /// `canetwin-example-controller --instance <instance>`, started first).
+    #[arg(long, default_value = "builtin", value_parser = ["builtin", "external"])]
     pub controller: String,
+    /// With `--controller external`: how long (s) to wait for the controller to connect, and for each
+    /// answer; a late answer fails the run.
+    #[arg(long = "controller-timeout", default_value_t = 5.0)]
+    pub controller_timeout: f64,
     /// Fill side: `dem` (the DEM seed meter), `surrogate` (the calibrated fill model) or `empty` (no
     /// billets: the drive and controller alone).
     #[arg(long, value_parser = ["dem", "surrogate", "empty"])]
@@ -85,7 +92,8 @@ pub struct Args {
     /// Publish every fill event and drive sample on the iceoryx2 bus (`canetwin/<instance>/fill`, `drive`).
     #[arg(long)]
     pub publish: bool,
-    /// The bus instance (default `default`; with --with-monitor and no instance, a fresh one per run).
+    /// The bus instance (default `default`; with --with-monitor and no instance, a fresh one per run); also
+    /// the external controller's.
     #[arg(long)]
     pub instance: Option<String>,
     /// Start the monitor (`canetwin monitor`) as a child process on the same instance, show its alarms,
@@ -207,6 +215,8 @@ struct Progress {
     pb: indicatif::ProgressBar,
     bars: usize,
     bus: Option<canetwin_bus::BusSink>,
+    /// Raised when the external controller failed: the run stops there.
+    controller_failed: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 }
 
 impl TwinSink for Progress {
@@ -224,7 +234,8 @@ impl TwinSink for Progress {
     fn progress(&mut self, t_s: f64, _end_s: f64) -> bool {
         self.pb.set_position((t_s * 10.0).round() as u64);
         self.pb.set_message(format!("{} bars", self.bars));
-        !progress::interrupted()
+        let failed = self.controller_failed.as_ref().is_some_and(|f| f.load(std::sync::atomic::Ordering::Relaxed));
+        !progress::interrupted() && !failed
     }
 }
 
@@ -246,11 +257,28 @@ pub fn run(a: Args) -> Result<()> {
     progress::install_stop_handler();
     let end = p.twin.config.twin.duration_s;
     let pb = progress::bar((end * 10.0).round() as u64, a.quiet, "twin", "ds");
-    let mut controller = p.builtin_controller();
+    let mut builtin = p.builtin_controller();
     let instance = match (&a.instance, a.with_monitor) {
         (Some(i), _) => i.clone(),
         (None, true) => format!("twin-{}", std::process::id()),
         (None, false) => canetwin_bus::DEFAULT_INSTANCE.to_string(),
+    };
+    // Before the monitor starts, so that a missing controller leaves no child behind.
+    let mut external = if a.controller == "external" {
+        if !(a.controller_timeout.is_finite() && a.controller_timeout > 0.0) {
+            bail!("--controller-timeout must be > 0 s (got {})", a.controller_timeout);
+        }
+        let timeout = std::time::Duration::from_secs_f64(a.controller_timeout);
+        if !a.quiet {
+            eprintln!("twin: waiting up to {} s for an external controller on `{instance}`", a.controller_timeout);
+        }
+        let period = Controller::period_ns(&builtin);
+        Some(
+            canetwin_bus::ExternalController::open(&instance, period, timeout)
+                .with_context(|| format!("external controller on bus instance `{instance}`"))?,
+        )
+    } else {
+        None
     };
     let bus = if a.publish || a.with_monitor {
         let opts = canetwin_bus::SinkOptions { realtime: p.twin.config.twin.realtime, ..Default::default() };
@@ -288,9 +316,19 @@ pub fn run(a: Args) -> Result<()> {
             bail!("no subscriber on `{instance}` within {w} s (--wait-subscriber)");
         }
     }
-    let mut sink = Progress { pb: pb.clone(), bars: 0, bus };
-    let o = p.run(&mut controller, &mut sink);
+    // One run id on every stream of the run.
+    if let (Some(e), Some(b)) = (external.as_mut(), bus.as_ref()) {
+        e.set_run_id(b.run_id());
+    }
+    let controller_failed = external.as_ref().map(|e| e.failure_flag());
+    let mut sink = Progress { pb: pb.clone(), bars: 0, bus, controller_failed };
+    let o = match external.as_mut() {
+        Some(e) => p.run(e, &mut sink),
+        None => p.run(&mut builtin, &mut sink),
+    };
     pb.finish_and_clear();
+    // END_OF_RUN to the external controller; its failure, if any.
+    let link = external.take().map(|e| e.finish());
     let finished = sink.bus.take().map(|b| b.finish());
     if let Some(mut m) = monitor {
         // The monitor ends after the run's END_OF_RUN; give it a moment, then stop it.
@@ -304,10 +342,23 @@ pub fn run(a: Args) -> Result<()> {
         let _ = m.wait();
     }
     let o = o?;
+    if let Some(l) = link {
+        let l = l.map_err(|e| {
+            anyhow::anyhow!("{e}; the run stopped at t = {:.2} s simulated, nothing is written", o.sim_time_s)
+        })?;
+        if !a.quiet {
+            eprintln!(
+                "twin: external controller on `{instance}`: {} frames in lock-step, round trip {:.1} us mean, {:.1} us max",
+                l.frames,
+                l.round_trip_mean().as_secs_f64() * 1e6,
+                l.round_trip_max.as_secs_f64() * 1e6
+            );
+        }
+    }
     if let Some(r) = finished {
         let r = r.context("closing the bus")?;
         if !a.quiet {
-            eprintln!("twin: published run {} on `{instance}`", r.run_id);
+            eprintln!("twin: published run {:016x} on `{instance}`", r.run_id);
         }
     }
     write_outputs(&p, &o, out, threads)?;
