@@ -550,3 +550,49 @@ fn a_burst_of_100k_events_is_counted_exactly() {
     }
     assert_eq!(summary["misses"].as_u64().unwrap() as usize, seen.len());
 }
+
+/// kill -9 of the monitor leaves a dead node holding its ports; a new monitor cleans it up when it creates
+/// its node, connects to the running twin and reports (the twin is never disturbed).
+#[test]
+fn a_killed_monitor_is_replaced_by_a_new_one() {
+    let _serial = serial();
+    let inst = instance();
+    let mut child = Command::new(std::env::current_exe().unwrap())
+        .args(["child_monitor_process", "--exact", "--nocapture", "--test-threads=1", "-q"])
+        .env("CANETWIN_TEST_CHILD_MONITOR", &inst)
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut sink = BusSink::open(&inst, SinkOptions::default()).unwrap();
+    wait_for_subscriber(&sink);
+    for i in 0..3 {
+        sink.fill(&bar(i, 1), true);
+    }
+    // Running: its periodic summary has come (every 200 ms).
+    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
+    let start = Instant::now();
+    while !lines.next().and_then(Result::ok).is_some_and(|l| l.contains("\"summary\"")) {
+        assert!(start.elapsed() < Duration::from_secs(10), "the first monitor never reported");
+    }
+    let status = Command::new("kill").args(["-KILL", &child.id().to_string()]).status().unwrap();
+    assert!(status.success());
+    let _ = child.wait();
+    // The new monitor (it publishes alarms too: the dead one's alarm publisher must have been cleaned up).
+    let mon = start_monitor(&inst, Some(1));
+    let start = Instant::now();
+    let mut i = 3;
+    // Keep sending empty bars until the new monitor flags one.
+    while of_kind(&mon.out.lines(), "miss").is_empty() {
+        assert!(start.elapsed() < Duration::from_secs(10), "the new monitor never connected");
+        sink.fill(&bar(i, 0), true);
+        i += 1;
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    sink.finish().unwrap();
+    let report = mon.handle.join().unwrap();
+    assert_eq!(report.exit, ExitReason::MaxRuns);
+    let lines = mon.out.lines();
+    let summary = of_kind(&lines, "summary").last().copied().expect("a summary").clone();
+    // Everything the twin sent is either seen or counted as lost (the new monitor joined mid-run).
+    assert_eq!(summary["bars"].as_u64().unwrap() + summary["lost"].as_u64().unwrap(), i, "{summary}");
+}
