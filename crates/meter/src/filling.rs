@@ -203,13 +203,15 @@ impl SeedFilling {
     /// The billets' contact forces on the rake bars along the chain's direction of motion, each bar's
     /// positive when it opposes the motion (N), from the last step.
     pub fn bar_forces_n(&self) -> Vec<Real> {
-        let st = self.chain_state;
-        let dev = &self.device;
+        self.bar_force_terms().collect()
+    }
+
+    fn bar_force_terms(&self) -> impl Iterator<Item = Real> + '_ {
+        let (dev, st) = (&self.device, self.chain_state);
         dev.bars
             .iter()
             .enumerate()
-            .map(|(i, &id)| -self.world.kinematic_load(id).0.dot(&dev.bar_frame(i, st.travel_m).tangent))
-            .collect()
+            .map(move |(i, &id)| -self.world.kinematic_load(id).0.dot(&dev.bar_frame(i, st.travel_m).tangent))
     }
 
     /// [`SeedFilling::bar_forces_n`] summed over the bars, from the last step (N).
@@ -327,7 +329,7 @@ impl SeedFilling {
         if self.world.steps().is_multiple_of(HOUSEKEEPING_STEPS) {
             self.housekeeping();
         }
-        self.last_bar_force = self.bar_forces_n().iter().sum::<Real>();
+        self.last_bar_force = self.bar_force_terms().sum::<Real>();
         self.force_acc.0 += self.last_bar_force;
         self.force_acc.1 += 1;
         if t + 0.5 * dt >= self.next_series_s {
