@@ -9,9 +9,8 @@ use canetwin_meter::config::{Loaded, ScenarioConfig, SeedFillingConfig};
 use canetwin_meter::filling::{FillHooks, FillOutcome, SeedFilling};
 use canetwin_meter::{Device, UniformChain};
 use canetwin_plot::{Chart, Series, SeriesKind};
-use canetwin_trial::{FillRow, Trial, TrialKind, TrialMeta};
+use canetwin_trial::{Trial, TrialKind, TrialMeta};
 use serde_json::json;
-use sha2::{Digest, Sha256};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -85,10 +84,7 @@ pub fn load_config(
     Ok(l)
 }
 
-/// SHA-256 of a text, hex.
-pub fn sha256_hex(text: &str) -> String {
-    Sha256::digest(text.as_bytes()).iter().map(|b| format!("{b:02x}")).collect()
-}
+pub use canetwin_twin::setup::sha256_hex;
 
 /// VTK snapshots: folder, interval (s), next time (s), next file number.
 struct Vtk {
@@ -313,17 +309,7 @@ pub fn write_outputs(
             version: Some(env!("CARGO_PKG_VERSION").to_string()),
         }),
     };
-    let fills: Vec<FillRow> = o
-        .events
-        .iter()
-        .map(|e| FillRow {
-            t_s: e.t_s,
-            bar_index: e.bar_index,
-            count: e.count,
-            chain_speed_mps: Some(e.chain_speed_mps),
-            box_remaining: Some(e.box_remaining),
-        })
-        .collect();
+    let fills = canetwin_twin::setup::fill_rows(&o.events);
     let trial = Trial { meta, fills, hall: None, drive: None, profile: None, row: None };
     trial.write(out)?;
     write_json(&out.join("summary.json"), &summary_json(loaded, cfg, r))?;

@@ -457,16 +457,21 @@ fn child_monitor_process() {
     assert_eq!(report.exit, ExitReason::Signal);
 }
 
+/// `child_monitor_process` as a separate monitor process on `inst`, its stdout piped.
+fn spawn_child_monitor(inst: &str) -> std::process::Child {
+    Command::new(std::env::current_exe().unwrap())
+        .args(["child_monitor_process", "--exact", "--nocapture", "--test-threads=1", "-q"])
+        .env("CANETWIN_TEST_CHILD_MONITOR", inst)
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
 #[test]
 fn sigterm_ends_the_monitor_cleanly_with_a_summary() {
     let _serial = serial();
     let inst = instance();
-    let mut child = Command::new(std::env::current_exe().unwrap())
-        .args(["child_monitor_process", "--exact", "--nocapture", "--test-threads=1", "-q"])
-        .env("CANETWIN_TEST_CHILD_MONITOR", &inst)
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_child_monitor(&inst);
     let (tx, rx) = std::sync::mpsc::channel::<Value>();
     let stdout = child.stdout.take().unwrap();
     let reader = std::thread::spawn(move || {
@@ -557,12 +562,7 @@ fn a_burst_of_100k_events_is_counted_exactly() {
 fn a_killed_monitor_is_replaced_by_a_new_one() {
     let _serial = serial();
     let inst = instance();
-    let mut child = Command::new(std::env::current_exe().unwrap())
-        .args(["child_monitor_process", "--exact", "--nocapture", "--test-threads=1", "-q"])
-        .env("CANETWIN_TEST_CHILD_MONITOR", &inst)
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_child_monitor(&inst);
     let mut sink = BusSink::open(&inst, SinkOptions::default()).unwrap();
     wait_for_subscriber(&sink);
     for i in 0..3 {

@@ -15,6 +15,7 @@ use canetwin_control::pi::{AntiWindup, PiConfig};
 use canetwin_dem::config::ConfigError;
 use canetwin_drive::{HallConfig, HallSensor, Plant};
 use canetwin_meter::config::{Loaded, SeedFillingConfig};
+use canetwin_meter::counter::FillEvent;
 use canetwin_meter::device::DeviceError;
 use canetwin_trial::{
     DriveRow, FillRow, HallRow, LandingRow, Profile, ProfileQuantity, ProfileRow, Trial, TrialKind, TrialMeta,
@@ -196,11 +197,8 @@ impl Prepared {
 
     /// Whether the surrogate model was calibrated on this seed meter's configuration (SHA-256 of its text).
     pub fn surrogate_matches_meter(&self) -> Result<bool, SetupError> {
-        use sha2::Digest;
         let (file, _) = self.twin.config.surrogate(&self.twin.source)?;
-        let sha: String =
-            sha2::Sha256::digest(self.meter.source.text.as_bytes()).iter().map(|b| format!("{b:02x}")).collect();
-        Ok(file.config_sha256 == sha)
+        Ok(file.config_sha256 == sha256_hex(&self.meter.source.text))
     }
 
     /// The nominal spacing of the row (m) at the configured setpoint and ground speed (or the planting
@@ -302,17 +300,7 @@ impl Prepared {
                 version: Some(env!("CARGO_PKG_VERSION").to_string()),
             }),
         };
-        let fills = o
-            .fills
-            .iter()
-            .map(|e| FillRow {
-                t_s: e.t_s,
-                bar_index: e.bar_index,
-                count: e.count,
-                chain_speed_mps: Some(e.chain_speed_mps),
-                box_remaining: Some(e.box_remaining),
-            })
-            .collect();
+        let fills = fill_rows(&o.fills);
         let finite = |x: f64| x.is_finite().then_some(x);
         let drive = o
             .drive
@@ -359,6 +347,27 @@ impl Prepared {
             .collect();
         Some(Profile { quantity, rows })
     }
+}
+
+/// SHA-256 of a text (a configuration file), 64 lowercase hexadecimal digits: the provenance of a trial
+/// and the key that ties a surrogate to the seed-meter configuration it was calibrated on.
+pub fn sha256_hex(text: &str) -> String {
+    use sha2::Digest;
+    sha2::Sha256::digest(text.as_bytes()).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Counted bars as `fills.csv` rows (with chain speed and billets left).
+pub fn fill_rows(events: &[FillEvent]) -> Vec<FillRow> {
+    events
+        .iter()
+        .map(|e| FillRow {
+            t_s: e.t_s,
+            bar_index: e.bar_index,
+            count: e.count,
+            chain_speed_mps: Some(e.chain_speed_mps),
+            box_remaining: Some(e.box_remaining),
+        })
+        .collect()
 }
 
 fn pi_config(c: &ControllerSection) -> PiConfig {

@@ -5,7 +5,6 @@ use canetwin_meter::config::{ScenarioConfig, SeedFillingConfig};
 use canetwin_twin::config::{Fidelity, TwinConfig};
 use canetwin_twin::cosim::{NoSink, TwinOutcome};
 use canetwin_twin::setup::Prepared;
-use sha2::Digest;
 
 fn prepared(fidelity: Fidelity, duration_s: f64, seed: u64) -> Prepared {
     let mut twin = TwinConfig::embedded();
@@ -27,7 +26,7 @@ fn run(p: &Prepared) -> TwinOutcome {
 #[test]
 fn the_shipped_surrogate_is_calibrated_for_the_shipped_meter() {
     let (_, text) = SeedFillingConfig::EMBEDDED;
-    let sha: String = sha2::Sha256::digest(text.as_bytes()).iter().map(|b| format!("{b:02x}")).collect();
+    let sha = canetwin_twin::setup::sha256_hex(text);
     let twin = TwinConfig::embedded();
     let (file, name) = twin.config.surrogate(&twin.source).unwrap();
     assert_eq!(
