@@ -57,6 +57,17 @@ pub struct Args {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Calibrate the effects of the fill-related model extensions (`[extensions.*]`) into the surrogate file
+    /// `--out`, which must already hold the base model: DEM runs with each extension on at
+    /// `--extension-angles`, 90 rpm, `--extension-seeds` seeds from `--seed`, the base model held fixed.
+    #[arg(long)]
+    extensions: bool,
+    /// Chain angles of the extension runs (degrees).
+    #[arg(long = "extension-angles", value_delimiter = ',', default_value = "107,127")]
+    extension_angles: Vec<f64>,
+    /// Seeds per extension and angle.
+    #[arg(long = "extension-seeds", default_value_t = 2)]
+    extension_seeds: u32,
 }
 
 /// A run's bars with their inputs, and its load samples (billets in the box, mean bar force (N)).
@@ -109,6 +120,19 @@ fn rpm_of(cfg: &SeedFillingConfig, speed_mps: f64) -> f64 {
 /// Runs the verb.
 pub fn run(a: Args) -> Result<()> {
     let base = load_config(a.config.as_deref(), None, a.billets, Some(a.seed), a.end_time)?;
+    if a.extensions {
+        let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+        return crate::calibrate_ext::calibrate_extensions(
+            &base,
+            &a.out,
+            &a.runs_dir.join("extensions"),
+            &a.extension_angles,
+            a.extension_seeds,
+            a.seed,
+            a.jobs.unwrap_or(cores).max(1),
+            a.quiet,
+        );
+    }
     if !a.validate_only {
         calibrate(&a, &base)?;
     }
@@ -227,6 +251,7 @@ fn calibrate(a: &Args, base: &canetwin_meter::config::Loaded<SeedFillingConfig>)
         model,
         bar_force: BarForceModel::fit(&force),
         design,
+        extensions: Default::default(),
     };
     if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         ensure_dir(dir)?;

@@ -4,10 +4,12 @@
 use crate::output::{ensure_dir, write_atomic, write_json};
 use crate::progress;
 use anyhow::{Context, Result, bail};
+use canetwin_dem::config::Source;
 use canetwin_dem::math::Real;
+use canetwin_meter::Device;
 use canetwin_meter::config::{Loaded, ScenarioConfig, SeedFillingConfig};
-use canetwin_meter::filling::{FillHooks, FillOutcome, SeedFilling};
-use canetwin_meter::{Device, UniformChain};
+use canetwin_meter::extensions::Extensions;
+use canetwin_meter::filling::{FillHooks, FillOutcome, SeedFilling, chain_source};
 use canetwin_plot::{Chart, Series, SeriesKind};
 use canetwin_trial::{Trial, TrialKind, TrialMeta};
 use serde_json::json;
@@ -42,6 +44,10 @@ pub struct Args {
     /// Record billet states every this many simulated seconds (states.csv) for `canetwin analyze`.
     #[arg(long = "record")]
     pub record_every: Option<Real>,
+    /// Model extensions (spec/diagnosis.md) as a TOML overlay, laid over the configuration's
+    /// [extensions] (what `canetwin diagnose` writes).
+    #[arg(long)]
+    pub overlay: Option<PathBuf>,
     /// Worker threads of the DEM; default: all cores.
     #[arg(long)]
     pub threads: Option<usize>,
@@ -81,6 +87,19 @@ pub fn load_config(
         l.config.simulation.end_time_s = e;
     }
     l.config.validate(&l.source)?;
+    Ok(l)
+}
+
+/// The configuration with the overlay file at `path` (model extensions, `canetwin-overlay/1`) laid over its
+/// `[extensions]` and checked against the device; unchanged without a path. Errors name the overlay file,
+/// line and key.
+pub fn apply_overlay(mut l: Loaded<SeedFillingConfig>, path: Option<&Path>) -> Result<Loaded<SeedFillingConfig>> {
+    if let Some(p) = path {
+        // What `Extensions::load` does, keeping the source for the checks against the device.
+        let src = Source::read(p)?;
+        let ext = Extensions::from_source(&src)?;
+        l.config = l.config.with_overlay(&ext, &src)?;
+    }
     Ok(l)
 }
 
@@ -214,10 +233,10 @@ pub fn run_into(
     let (outcome, interrupted, hooks_err) =
         pool.install(|| -> Result<(FillOutcome, bool, Option<anyhow::Error>)> {
             let run = SeedFilling::new(&cfg)?;
-            let mut chain = UniformChain { speed_mps: cfg.chain.speed_mps, start_s: cfg.chain.start_s };
+            let mut chain = chain_source(&cfg);
             let vtk = vtk_every.map(|every| Vtk { dir: vtk_dir.clone(), every, next: 0.0, n: 0 });
             let mut hooks = Hooks { pb: pb.clone(), states, vtk, error: None, interrupted: false, steps: 0 };
-            let outcome = run.run(&mut chain, &mut hooks);
+            let outcome = run.run(chain.as_mut(), &mut hooks);
             if let Some(w) = hooks.states.as_mut() {
                 w.flush()?;
             }
@@ -273,6 +292,7 @@ pub fn summary_json(loaded: &Loaded<SeedFillingConfig>, cfg: &SeedFillingConfig,
         "config": loaded.source.path,
         "config_sha256": sha256_hex(&loaded.source.text),
         "version": env!("CARGO_PKG_VERSION"),
+        "extensions": cfg.extensions.active(),
     })
 }
 
@@ -339,6 +359,7 @@ fn fill_plot(o: &FillOutcome, angle: Real, path: &Path) -> Result<()> {
 /// Runs the verb.
 pub fn run(a: Args) -> Result<()> {
     let loaded = load_config(a.config.as_deref(), a.angle, a.billets, a.seed, a.end_time)?;
+    let loaded = apply_overlay(loaded, a.overlay.as_deref())?;
     let r = run_into(&loaded, &a.out, a.threads, a.vtk_every, a.record_every, a.quiet)?;
     let rates = &r.outcome.rates;
     println!(

@@ -3,6 +3,9 @@
 mod analyze;
 mod bench;
 mod calibrate;
+mod calibrate_ext;
+mod diagnose;
+mod diagnose_table;
 mod fill;
 mod impact;
 mod monitor;
@@ -53,6 +56,10 @@ enum Verb {
     Calibrate(calibrate::Args),
     /// The real-time monitor process: a twin's fill and drive streams over iceoryx2, the alarm rules,
     /// alarms and summaries on stdout (`--json`: one JSON object per line) and on the alarm service.
+    /// Diagnoses measured data (a trial folder or a condition table): the discrepancies against the
+    /// baseline twin, the catalogue cause with its fitted parameters, the extension as an overlay and its
+    /// held-out gain.
+    Diagnose(diagnose::Args),
     Monitor(monitor::Args),
 }
 
@@ -68,6 +75,7 @@ fn main() -> ExitCode {
         Verb::Twin(a) => twin::run(*a),
         Verb::Calibrate(a) => calibrate::run(a),
         Verb::Monitor(a) => monitor::run(a),
+        Verb::Diagnose(a) => diagnose::run(a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

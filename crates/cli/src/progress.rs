@@ -39,6 +39,21 @@ pub fn bar(len: u64, quiet: bool, prefix: &str, unit: &str) -> ProgressBar {
     pb
 }
 
+/// A spinner with a message, drawn only on a terminal (for work of unknown length).
+pub fn spinner(quiet: bool, prefix: &str) -> ProgressBar {
+    if quiet || !std::io::stderr().is_terminal() {
+        return ProgressBar::hidden();
+    }
+    let pb = ProgressBar::new_spinner();
+    pb.set_style(
+        ProgressStyle::with_template("{prefix} {spinner} {msg} ({elapsed})")
+            .unwrap_or_else(|_| ProgressStyle::default_spinner()),
+    );
+    pb.set_prefix(prefix.to_string());
+    pb.enable_steady_tick(std::time::Duration::from_millis(200));
+    pb
+}
+
 /// Whether progress should be printed as plain lines (not a terminal, not quiet): never; piped runs
 /// stay quiet apart from their final summary.
 pub fn rayon_pool(threads: Option<usize>) -> anyhow::Result<rayon::ThreadPool> {

@@ -2,7 +2,7 @@
 //! in parallel; per-run and per-angle results, the comparison with the paper's Sq, the Sq/Se-versus-
 //! angle plot (the paper's Figure 5) and a condition table.
 
-use crate::fill::{load_config, run_into, sha256_hex};
+use crate::fill::{apply_overlay, load_config, run_into, sha256_hex};
 use crate::output::{ensure_dir, write_json};
 use crate::progress;
 use anyhow::{Context, Result, bail};
@@ -36,6 +36,10 @@ pub struct Args {
     /// Simulated time per run (s); overrides [simulation] end_time_s.
     #[arg(long = "end-time")]
     end_time: Option<Real>,
+    /// Model extensions (spec/diagnosis.md) as a TOML overlay, laid over the configuration's
+    /// [extensions] for every run.
+    #[arg(long)]
+    overlay: Option<PathBuf>,
     /// Runs at a time; default: the number of cores (each run then gets cores / jobs threads).
     #[arg(long)]
     jobs: Option<usize>,
@@ -62,6 +66,7 @@ pub fn run(a: Args) -> Result<()> {
         bail!("--repeats must be at least 1");
     }
     let base = load_config(a.config.as_deref(), None, a.billets, a.seed, a.end_time)?;
+    let base = apply_overlay(base, a.overlay.as_deref())?;
     for &ang in &a.angles {
         if !(90.0..=135.0).contains(&ang) {
             bail!("--angles: {ang} is outside [90, 135] degrees");
@@ -228,6 +233,7 @@ fn summarise(
         "note": "Sq errors are ours minus the paper's, in percentage points, at the angles where the paper's text gives Sq (97, 117, 127 deg). No correlation coefficient is given: three points are not comparable to the paper's r = 0.762.",
         "reference": canetwin_trial::reference::WANG2022_CITATION,
         "wall_time_s": wall, "jobs": jobs, "threads_per_job": threads,
+        "extensions": base.config.extensions.active(),
     }))
 }
 

@@ -86,6 +86,10 @@ pub struct Args {
     /// max(15, [feed] rate_per_s) billets/s).
     #[arg(long = "feed-level")]
     pub feed_level: Option<u32>,
+
+    /// Model extensions to switch on (a `canetwin-overlay/1` TOML file, as `canetwin diagnose` writes).
+    #[arg(long, value_name = "FILE")]
+    pub overlay: Option<PathBuf>,
     /// A drive.csv row this often (s, a multiple of the control period); overrides [twin] record_every_s.
     #[arg(long = "record-every")]
     pub record_every: Option<f64>,
@@ -207,6 +211,11 @@ pub fn prepare(a: &Args) -> Result<Prepared> {
     // The DEM runs as long as the twin.
     mc.simulation.end_time_s = l.config.twin.duration_s;
     meter.config.validate(&meter.source).context("the seed meter's configuration after the overrides")?;
+    if let Some(path) = &a.overlay {
+        let src = canetwin_dem::config::Source::read(path)?;
+        let ext = canetwin_meter::extensions::Extensions::from_source(&src)?;
+        meter.config = meter.config.with_overlay(&ext, &src)?;
+    }
     Ok(Prepared::new(l, meter, a.profile.as_deref())?)
 }
 

@@ -285,3 +285,53 @@ fn twin_and_monitor_processes_flag_every_miss_exactly_once() {
         }
     }
 }
+
+/// `fill` and `sweep` with `--overlay`: a bad overlay file fails before any simulation, with the file, line
+/// and key; a good one is applied and named in summary.json's `extensions`.
+#[test]
+fn fill_and_sweep_take_an_overlay_and_reject_a_bad_one() {
+    let out = tmp("overlay");
+    let write = |name: &str, text: &str| {
+        let p = out.join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let cases = [
+        (write("bad_overlay.toml", "[box_vibration]\namplitude_m = 1.0\nfrequency_hz = 20.0\n"), "bad_overlay.toml:2"),
+        (write("bad_bar.toml", "[defective_rake_bar]\nbar_index = 99\n"), "bad_bar.toml:2"),
+        (write("bad_key.toml", "[chain_vibration]\namplitude = 0.001\n"), "bad_key.toml"),
+        (out.join("missing_overlay.toml"), "missing_overlay.toml"),
+    ];
+    for (verb, extra) in [("fill", vec!["--billets", "5"]), ("sweep", vec!["--angles", "117", "--repeats", "1"])] {
+        for (path, want) in &cases {
+            let o = bin()
+                .args([verb, "--end-time", "0.05", "--quiet", "--out"])
+                .arg(out.join(format!("{verb}-out")))
+                .args(&extra)
+                .arg("--overlay")
+                .arg(path)
+                .output()
+                .unwrap();
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert!(!o.status.success(), "{verb} {}: should fail", path.display());
+            assert!(err.contains(want), "{verb} {}: {err}", path.display());
+            assert!(!err.contains("panicked"), "{err}");
+        }
+    }
+    let good = write(
+        "good.toml",
+        "format = \"canetwin-overlay/1\"\n[defective_rake_bar]\nbar_index = 3\nheight_loss_m = 0.01\n",
+    );
+    let run = out.join("fill-good");
+    let o = bin()
+        .args(["fill", "--billets", "5", "--end-time", "0.05", "--quiet", "--out"])
+        .arg(&run)
+        .arg("--overlay")
+        .arg(&good)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(s["extensions"], serde_json::json!(["defective_rake_bar"]));
+}

@@ -23,6 +23,76 @@ pub enum ShapeSpec {
         /// Overall length (m).
         length_m: Real,
     },
+    /// A row like `Row`, bent at its middle: each half tilted by `bend_deg`/2 from the straight axis, in
+    /// one plane, so that the two halves' axes meet at `bend_deg` ([`ClumpTemplate::bent_row`]).
+    BentRow {
+        /// Number of spheres.
+        spheres: usize,
+        /// Overall length of the straight row (m): outer centres (length − d)/2 from the middle.
+        length_m: Real,
+        /// Angle between the two halves' axes (degrees).
+        bend_deg: Real,
+    },
+    /// A mix of shapes: each body takes one of `parts`, part k with probability weight_k / Σ weights,
+    /// drawn from the factory's seeded stream before the body's diameter.
+    Mix {
+        /// The shapes and their weights.
+        parts: Vec<ShapePart>,
+    },
+}
+
+/// One shape of a [`ShapeSpec::Mix`] and its weight.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ShapePart {
+    /// Relative weight (≥ 0; dimensionless).
+    pub weight: Real,
+    /// The shape.
+    pub shape: ShapeSpec,
+}
+
+impl ShapeSpec {
+    /// Checks the parameters: at least one sphere, finite lengths and angles, and a mix with parts of
+    /// weights ≥ 0 summing to > 0.
+    pub fn validate(&self) -> Result<(), String> {
+        match self {
+            ShapeSpec::Sphere => Ok(()),
+            ShapeSpec::Row { spheres, length_m } if *spheres == 0 || !length_m.is_finite() => {
+                Err(format!("row shape needs >= 1 sphere and a finite length (got {self:?})"))
+            }
+            ShapeSpec::Row { .. } => Ok(()),
+            ShapeSpec::BentRow { spheres, length_m, bend_deg }
+                if *spheres == 0 || !length_m.is_finite() || !bend_deg.is_finite() =>
+            {
+                Err(format!("bent row shape needs >= 1 sphere, a finite length and bend (got {self:?})"))
+            }
+            ShapeSpec::BentRow { .. } => Ok(()),
+            ShapeSpec::Mix { parts } => {
+                if parts.iter().any(|p| !(p.weight.is_finite() && p.weight >= 0.0))
+                    || parts.iter().map(|p| p.weight).sum::<Real>() <= 0.0
+                {
+                    return Err("shape mix needs weights >= 0 with a positive sum".into());
+                }
+                parts.iter().try_for_each(|p| p.shape.validate())
+            }
+        }
+    }
+
+    /// The shape a body takes: itself, or for a mix one part drawn by weight from `rng` (one uniform
+    /// number per mix level; none for a plain shape).
+    pub fn choose(&self, rng: &mut impl Rng) -> &ShapeSpec {
+        let ShapeSpec::Mix { parts } = self else { return self };
+        let total: Real = parts.iter().map(|p| p.weight).sum();
+        let u = rng.random::<Real>() * total;
+        let mut acc = 0.0;
+        for p in parts {
+            acc += p.weight;
+            if u < acc {
+                return p.shape.choose(rng);
+            }
+        }
+        parts.last().expect("a mix has parts").shape.choose(rng)
+    }
 }
 
 /// A normal distribution truncated to [min, max] (m).
@@ -132,13 +202,26 @@ impl ParticleFactory {
         self.inserted >= self.count
     }
 
-    fn template(&self, d: Real) -> ClumpTemplate {
-        match self.shape {
+    /// The template of a body of (plain) shape `shape` and diameter `d` (m).
+    fn template(&self, shape: &ShapeSpec, d: Real) -> ClumpTemplate {
+        match *shape {
             ShapeSpec::Sphere => ClumpTemplate::sphere(0.5 * d, self.density_kg_m3),
             ShapeSpec::Row { spheres, length_m } => {
                 ClumpTemplate::row(spheres, d, length_m, self.density_kg_m3, self.mass_resolution)
             }
+            ShapeSpec::BentRow { spheres, length_m, bend_deg } => {
+                ClumpTemplate::bent_row(spheres, d, length_m, bend_deg, self.density_kg_m3, self.mass_resolution)
+            }
+            ShapeSpec::Mix { .. } => unreachable!("a mix is resolved to one of its parts first"),
         }
+    }
+
+    /// Draws the next body's shape (a part of a mix) and diameter (m) from the factory's stream, as
+    /// [`ParticleFactory::insert_now`] does before placing it (for statistics of the generated bodies).
+    pub fn sample_shape(&mut self) -> (ShapeSpec, Real) {
+        let shape = self.shape.choose(&mut self.rng).clone();
+        let d = self.diameter.sample(&mut self.rng);
+        (shape, d)
     }
 
     /// Inserts the bodies due by the world's current time (one at the start time, then `rate_per_s`,
@@ -159,8 +242,8 @@ impl ParticleFactory {
     pub fn insert_now(&mut self, world: &mut DemWorld, n: usize, ids: &mut Vec<BodyId>) -> usize {
         let mut placed_count = 0;
         while placed_count < n {
-            let d = self.diameter.sample(&mut self.rng);
-            let tpl = self.template(d);
+            let (shape, d) = self.sample_shape();
+            let tpl = self.template(&shape, d);
             let bound = tpl.bounding_radius();
             let lo = self.region.lo() + Vec3::repeat(bound);
             let hi = self.region.hi() - Vec3::repeat(bound);

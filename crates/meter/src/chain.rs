@@ -127,6 +127,17 @@ pub struct ChainState {
     pub speed_mps: Real,
 }
 
+impl ChainState {
+    /// This state with a vibration of the chain along its path added at time `t_s` (s): displacement
+    /// `amplitude_m` (m) · sin(2π f t) on the travel, its derivative `amplitude_m` · 2π f · cos(2π f t)
+    /// (m/s) on the speed, f = `frequency_hz` (Hz).
+    pub fn vibrated(self, amplitude_m: Real, frequency_hz: Real, t_s: Real) -> Self {
+        let w = 2.0 * PI * frequency_hz;
+        let (s, c) = (w * t_s).sin_cos();
+        Self { travel_m: self.travel_m + amplitude_m * s, speed_mps: self.speed_mps + amplitude_m * w * c }
+    }
+}
+
 /// A source of the chain's position over time: the paper's uniform speed here; a hydraulic drive
 /// model implements it too.
 pub trait ChainSource {
@@ -150,6 +161,52 @@ impl ChainSource for UniformChain {
         } else {
             ChainState { travel_m: self.speed_mps * (t_s - self.start_s), speed_mps: self.speed_mps }
         }
+    }
+}
+
+/// The uniform chain of [`UniformChain`] driven through a sprocket's chordal action, at the same mean
+/// speed: the drive wheel turns at the constant ω = `speed_mps` / (z p / 2π) (rad/s) from `start_s`
+/// (before it the chain rests, as [`UniformChain`]'s), θ = ω (t − start). Within each tooth the engaged
+/// link's pitch point is at φ = (θ mod 2π/z) − π/z ∈ [−π/z, π/z) from the sprocket's vertical, so the
+/// chain's travel is x = p ⌊θ / (2π/z)⌋ + R_p (sin φ + sin(π/z)) (m) and its speed v = ω R_p cos φ
+/// (m/s), R_p = p / (2 sin(π/z)) the pitch radius: one pitch p per tooth, mean speed `speed_mps`, a speed
+/// ripple of 1 − cos(π/z) of the peak at the tooth frequency z ω / 2π.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ChordalChain {
+    /// Mean speed of the pitch line once started (m/s).
+    pub speed_mps: Real,
+    /// Start time (s).
+    pub start_s: Real,
+    /// Chain pitch p (m).
+    pub pitch_m: Real,
+    /// Teeth of the drive sprocket z.
+    pub teeth: u32,
+}
+
+impl ChordalChain {
+    /// Sprocket pitch radius R_p = p / (2 sin(π/z)) (m).
+    pub fn pitch_radius_m(&self) -> Real {
+        self.pitch_m / (2.0 * (PI / self.teeth as Real).sin())
+    }
+
+    /// Angular speed of the drive wheel ω = 2π v / (z p) (rad/s).
+    pub fn omega_radps(&self) -> Real {
+        2.0 * PI * self.speed_mps / (self.teeth as Real * self.pitch_m)
+    }
+}
+
+impl ChainSource for ChordalChain {
+    fn state_at(&mut self, t_s: Real) -> ChainState {
+        if t_s <= self.start_s {
+            return ChainState::default();
+        }
+        let z = self.teeth as Real;
+        let (w, rp) = (self.omega_radps(), self.pitch_radius_m());
+        let tooth = 2.0 * PI / z;
+        let theta = w * (t_s - self.start_s);
+        let k = (theta / tooth).floor();
+        let phi = theta - k * tooth - PI / z;
+        ChainState { travel_m: self.pitch_m * k + rp * (phi.sin() + (PI / z).sin()), speed_mps: w * rp * phi.cos() }
     }
 }
 

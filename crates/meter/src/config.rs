@@ -4,7 +4,7 @@
 
 use canetwin_dem::SimParams;
 use canetwin_dem::config::{ConfigError, Source};
-use canetwin_dem::factory::{ShapeSpec, TruncatedNormal};
+use canetwin_dem::factory::{ShapePart, ShapeSpec, TruncatedNormal};
 use canetwin_dem::material::{ContactOptions, Material, PairParams, RollingModel, rayleigh_time_s};
 use canetwin_dem::math::Aabb;
 use canetwin_dem::math::Real;
@@ -420,6 +420,9 @@ pub struct SeedFillingConfig {
     pub stl: Option<StlDevice>,
     /// Recorded states.
     pub record: Record,
+    /// `[extensions.<mechanism>]`: model extensions of the diagnosis catalogue; default none
+    /// ([`crate::extensions`]).
+    pub extensions: crate::extensions::Extensions,
 }
 
 /// A scenario configuration: parsed from TOML, validated with errors that name file, line and key,
@@ -565,14 +568,150 @@ impl ScenarioConfig for SeedFillingConfig {
         if let Some(stl) = &self.stl {
             check(src, pos(stl.scale), "stl.scale", "must be > 0")?;
         }
-        Ok(())
+        self.validate_extensions(src, "extensions.")
     }
 }
 
 impl SeedFillingConfig {
-    /// Time step (s): `time_step_s`, or the fraction of the Rayleigh time of the smallest sphere.
+    /// Checks `[extensions]` against this device (a bar index on the chain, a bar left standing).
+    /// Keys are reported under `prefix` (`extensions.` in a config, empty in an overlay file).
+    pub fn validate_extensions(&self, src: &Source, prefix: &str) -> Result<(), ConfigError> {
+        self.extensions.validate(src, prefix)?;
+        if let Some(d) = &self.extensions.defective_rake_bar {
+            check(
+                src,
+                d.bar_index < self.chain.rake_bars,
+                &format!("{prefix}defective_rake_bar.bar_index"),
+                "must be below chain.rake_bars",
+            )?;
+            check(
+                src,
+                d.height_loss_m < self.chain.bar_height_m,
+                &format!("{prefix}defective_rake_bar.height_loss_m"),
+                "must be below chain.bar_height_m",
+            )?;
+        }
+        if let Some(s) = &self.extensions.billet_shape {
+            let b = self.effective_billets();
+            if let Err(m) = b.diameter().validate() {
+                return Err(src.invalid(&format!("{prefix}billet_shape.diameter_mean_m"), m));
+            }
+            check(
+                src,
+                b.spheres == 1 || b.length_m > b.diameter_max_m,
+                &format!("{prefix}billet_shape.length_m"),
+                &format!(
+                    "the billet length must exceed the largest diameter ({} m) for a multi-sphere billet",
+                    b.diameter_max_m
+                ),
+            )?;
+            check(
+                src,
+                s.bent_fraction == 0.0 || s.bend_deg == 0.0 || b.spheres >= 3,
+                &format!("{prefix}billet_shape.bent_fraction"),
+                "bent billets need billets.spheres >= 3",
+            )?;
+        }
+        if let Some(m) = &self.extensions.material_parameters {
+            let c = &self.contact;
+            check(
+                src,
+                c.billet_billet.restitution * m.restitution_factor < 1.0
+                    && c.billet_steel.restitution * m.restitution_factor < 1.0,
+                &format!("{prefix}material_parameters.restitution_factor"),
+                "the restitution coefficients times this factor must stay below 1",
+            )?;
+        }
+        Ok(())
+    }
+
+    /// `[billets]` with `[extensions.billet_shape]`'s overrides: `length_m` and `diameter_mean_m` (m)
+    /// replace the configured values when > 0. When the new mean diameter lies outside
+    /// [`diameter_min_m`, `diameter_max_m`], both bounds are widened symmetrically by the shift of the mean
+    /// |new − old| (m), so that the truncated normal still straddles its mean; the standard deviation is
+    /// kept. Without the extension, `[billets]` itself.
+    pub fn effective_billets(&self) -> Billets {
+        let mut b = self.billets.clone();
+        if let Some(s) = &self.extensions.billet_shape {
+            if s.length_m > 0.0 {
+                b.length_m = s.length_m;
+            }
+            if s.diameter_mean_m > 0.0 {
+                let shift = (s.diameter_mean_m - b.diameter_mean_m).abs();
+                b.diameter_mean_m = s.diameter_mean_m;
+                if !(b.diameter_min_m..=b.diameter_max_m).contains(&b.diameter_mean_m) {
+                    b.diameter_min_m -= shift;
+                    b.diameter_max_m += shift;
+                }
+            }
+        }
+        b
+    }
+
+    /// The billets' clump shape: [`Billets::shape`] of [`SeedFillingConfig::effective_billets`]; with
+    /// `[extensions.billet_shape]` `bent_fraction` > 0 and `bend_deg` > 0 a mix in which that share of the
+    /// billets (drawn by the factory's seeded stream) is the row bent by `bend_deg` (degrees) at its middle
+    /// sphere ([`ShapeSpec::BentRow`]) and the rest straight.
+    pub fn billet_shape(&self) -> ShapeSpec {
+        let b = self.effective_billets();
+        let straight = b.shape();
+        match (&self.extensions.billet_shape, &straight) {
+            (Some(s), ShapeSpec::Row { spheres, length_m }) if s.bent_fraction > 0.0 && s.bend_deg > 0.0 => {
+                let bent = ShapeSpec::BentRow { spheres: *spheres, length_m: *length_m, bend_deg: s.bend_deg };
+                ShapeSpec::Mix {
+                    parts: vec![
+                        ShapePart { weight: 1.0 - s.bent_fraction, shape: straight.clone() },
+                        ShapePart { weight: s.bent_fraction, shape: bent },
+                    ],
+                }
+            }
+            _ => straight,
+        }
+    }
+
+    /// `[materials]` with `[extensions.material_parameters]`: `billet_density_kg_m3` > 0 replaces the
+    /// billet density (kg/m³). Without the extension, `[materials]` itself.
+    pub fn effective_materials(&self) -> Materials {
+        let mut m = self.materials.clone();
+        if let Some(p) = &self.extensions.material_parameters
+            && p.billet_density_kg_m3 > 0.0
+        {
+            m.billet.density_kg_m3 = p.billet_density_kg_m3;
+        }
+        m
+    }
+
+    /// `[contact]` with `[extensions.material_parameters]`'s factors (dimensionless): the billet–billet and
+    /// billet–steel static friction each times its own factor, both rolling frictions times
+    /// `rolling_friction_factor`, both restitution coefficients times `restitution_factor` (kept below 1
+    /// by [`SeedFillingConfig::validate_extensions`]). Without the extension, `[contact]` itself.
+    pub fn effective_contacts(&self) -> Contacts {
+        let mut c = self.contact.clone();
+        if let Some(p) = &self.extensions.material_parameters {
+            c.billet_billet.static_friction *= p.billet_billet_friction_factor;
+            c.billet_steel.static_friction *= p.billet_steel_friction_factor;
+            for q in [&mut c.billet_billet, &mut c.billet_steel] {
+                q.rolling_friction *= p.rolling_friction_factor;
+                q.restitution *= p.restitution_factor;
+            }
+        }
+        c
+    }
+
+    /// This configuration with the overlay's mechanisms laid over its own `[extensions]`, checked against
+    /// the device (errors name the overlay file `src`).
+    pub fn with_overlay(&self, overlay: &crate::extensions::Extensions, src: &Source) -> Result<Self, ConfigError> {
+        let mut c = self.clone();
+        c.extensions = self.extensions.overlaid(overlay);
+        c.validate_extensions(src, "")?;
+        Ok(c)
+    }
+
+    /// Time step (s): `time_step_s`, or the fraction of the Rayleigh time of the smallest sphere (of the
+    /// billets and billet material after `[extensions]`: [`SeedFillingConfig::effective_billets`],
+    /// [`SeedFillingConfig::effective_materials`]).
     pub fn time_step_s(&self) -> Real {
-        time_step(&self.simulation, &self.billets, &self.materials)
+        time_step(&self.simulation, &self.effective_billets(), &self.effective_materials())
     }
 }
 

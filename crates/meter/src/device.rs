@@ -20,6 +20,9 @@ pub enum DeviceError {
     /// An STL file could not be used.
     #[error("device STL: {0}")]
     Mesh(#[from] canetwin_dem::boundary::MeshError),
+    /// A fill-related extension is on that the surrogate has no calibrated effect for.
+    #[error(transparent)]
+    Uncalibrated(#[from] crate::surrogate::Uncalibrated),
 }
 
 /// A closed axis-aligned box as a triangle mesh (m).
@@ -39,6 +42,12 @@ pub fn cuboid(lo: Vec3, hi: Vec3) -> TriMesh {
         t.push([q[0], q[2], q[3]]);
     }
     TriMesh::new(v, t).expect("a box has area")
+}
+
+/// `m` with every vertex's z (m) multiplied by `factor` (a bar made lower along its normal).
+pub fn scaled_z(m: &TriMesh, factor: Real) -> TriMesh {
+    let v = m.vertices.iter().map(|p| Vec3::new(p.x, p.y, p.z * factor)).collect();
+    TriMesh::new(v, m.triangles.clone()).expect("a mesh scaled by a positive factor keeps its area")
 }
 
 /// A planar quadrilateral `corner + i·e1 + j·e2` (i, j ∈ [0, 1]) as two triangles.
@@ -84,6 +93,9 @@ pub struct Device {
     pub chain_width_m: Real,
     /// Bar height above the chain surface (m).
     pub bar_height_m: Real,
+    /// The kinematic body that carries the seed box's walls and floor and the fixed chain plates when
+    /// `[extensions.box_vibration]` is on (vertical displacement A sin(2π f t)); `None`: they are fixed.
+    pub box_body: Option<KinematicId>,
     /// The moving chain strip of the upward run, and the two sprockets (lower, upper).
     chain_body: KinematicId,
     surface_moves: bool,
@@ -108,34 +120,42 @@ impl Device {
         let mut top_z = b.height_m;
         let mut half_width = hw;
         let mut back = back_y;
+        // The box's walls, floor and the fixed chain plates: each on a fixed body of its own, or all on
+        // one body vibrating vertically (`[extensions.box_vibration]`).
+        let box_body = cfg.extensions.box_vibration.as_ref().map(|v| {
+            world.add_kinematic(KinematicBody::new(
+                "seed box",
+                Motion::Vibration {
+                    amplitude_m: [0.0, 0.0, v.amplitude_m],
+                    frequency_hz: v.frequency_hz,
+                    phase_rad: 0.0,
+                },
+            ))
+        });
+        let add_box_wall = |world: &mut DemWorld, name: &str, shape: WallShape| match box_body {
+            None => {
+                world.add_fixed_wall(name, shape, steel);
+            }
+            Some(body) => {
+                world.add_wall(Wall { name: name.into(), shape, material: steel, body });
+            }
+        };
         match &cfg.stl {
             None => {
                 let plane = |n: Vec3, p: Vec3| WallShape::Plane { point: p, normal: n.normalize() };
-                world.add_fixed_wall("box side -x", plane(Vec3::x(), Vec3::new(-hw, 0.0, 0.0)), steel);
-                world.add_fixed_wall("box side +x", plane(-Vec3::x(), Vec3::new(hw, 0.0, 0.0)), steel);
-                world.add_fixed_wall("box back", plane(-Vec3::y(), Vec3::new(0.0, back_y, 0.0)), steel);
+                add_box_wall(world, "box side -x", plane(Vec3::x(), Vec3::new(-hw, 0.0, 0.0)));
+                add_box_wall(world, "box side +x", plane(-Vec3::x(), Vec3::new(hw, 0.0, 0.0)));
+                add_box_wall(world, "box back", plane(-Vec3::y(), Vec3::new(0.0, back_y, 0.0)));
                 if b.floor_rounded {
                     let m = rounded_floor(b, r, hw, back_y);
-                    world.add_fixed_wall("floor", WallShape::Mesh(Arc::new(m)), steel);
+                    add_box_wall(world, "floor", WallShape::Mesh(Arc::new(m)));
                 } else {
                     let (sb, cb) = b.floor_back_slope_deg.to_radians().sin_cos();
-                    world.add_fixed_wall(
-                        "floor back slope",
-                        plane(Vec3::new(0.0, -sb, cb), Vec3::new(0.0, r, 0.0)),
-                        steel,
-                    );
+                    add_box_wall(world, "floor back slope", plane(Vec3::new(0.0, -sb, cb), Vec3::new(0.0, r, 0.0)));
                     let (ss, cs) = b.floor_side_slope_deg.to_radians().sin_cos();
                     let fw = 0.5 * b.floor_flat_width_m;
-                    world.add_fixed_wall(
-                        "floor side +x",
-                        plane(Vec3::new(-ss, 0.0, cs), Vec3::new(fw, 0.0, 0.0)),
-                        steel,
-                    );
-                    world.add_fixed_wall(
-                        "floor side -x",
-                        plane(Vec3::new(ss, 0.0, cs), Vec3::new(-fw, 0.0, 0.0)),
-                        steel,
-                    );
+                    add_box_wall(world, "floor side +x", plane(Vec3::new(-ss, 0.0, cs), Vec3::new(fw, 0.0, 0.0)));
+                    add_box_wall(world, "floor side -x", plane(Vec3::new(ss, 0.0, cs), Vec3::new(-fw, 0.0, 0.0)));
                 }
             }
             Some(StlDevice { seed_box, scale, .. }) => {
@@ -145,7 +165,7 @@ impl Device {
                 half_width = hi.x.max(-lo.x);
                 back = hi.y;
                 top_z = hi.z;
-                world.add_fixed_wall("seed box", WallShape::Mesh(Arc::new(m)), steel);
+                add_box_wall(world, "seed box", WallShape::Mesh(Arc::new(m)));
             }
         }
         // The fixed plate beside the chain, recessed behind the chain surface; it reaches below the
@@ -156,13 +176,13 @@ impl Device {
         match cfg.stl.as_ref().and_then(|s| s.chain_plate.as_ref().map(|p| (p, s.scale))) {
             Some((path, scale)) => {
                 let m = TriMesh::from_stl(path, scale)?;
-                world.add_fixed_wall("chain plate", WallShape::Mesh(Arc::new(m)), steel);
+                add_box_wall(world, "chain plate", WallShape::Mesh(Arc::new(m)));
             }
             None if hw > cw => {
                 for (name, x0) in [("chain plate +x", cw), ("chain plate -x", -hw)] {
                     let corner = chain.origin + u * a_lo + n * plate_b + x * x0;
                     let m = quad(corner, u * (cd - a_lo), x * (hw - cw));
-                    world.add_fixed_wall(name, WallShape::Mesh(Arc::new(m)), steel);
+                    add_box_wall(world, name, WallShape::Mesh(Arc::new(m)));
                 }
             }
             None => {}
@@ -193,21 +213,31 @@ impl Device {
             sprockets[k] = body;
         }
         // Rake bars: x across, y along the chain (upper face at y = 0), z normal (chain surface at 0).
-        let bar_mesh = match cfg.stl.as_ref().and_then(|s| s.rake_bar.as_ref().map(|p| (p, s.scale))) {
+        let stl_bar = cfg.stl.as_ref().and_then(|s| s.rake_bar.as_ref().map(|p| (p, s.scale)));
+        let bar_mesh = match stl_bar {
             Some((path, scale)) => TriMesh::from_stl(path, scale)?,
             None => cuboid(Vec3::new(-cw, -c.bar_thickness_m, 0.0), Vec3::new(cw, 0.0, c.bar_height_m)),
         };
+        // `[extensions.defective_rake_bar]`: that bar `height_loss_m` lower (its own cuboid; an STL bar
+        // scaled along its normal z by the ratio of the heights).
+        let defect = cfg.extensions.defective_rake_bar.as_ref().map(|d| {
+            let h = c.bar_height_m - d.height_loss_m;
+            let mesh = match stl_bar {
+                Some(_) => scaled_z(&bar_mesh, h / c.bar_height_m),
+                None => cuboid(Vec3::new(-cw, -c.bar_thickness_m, 0.0), Vec3::new(cw, 0.0, h)),
+            };
+            (d.bar_index, Arc::new(mesh))
+        });
         let bar_mesh = Arc::new(bar_mesh);
         let spacing = chain.length() / c.rake_bars as Real;
         let mut bars = Vec::new();
         for i in 0..c.rake_bars {
             let body = world.add_kinematic(KinematicBody::new(format!("rake bar {i}"), Motion::External));
-            world.add_wall(Wall {
-                name: format!("rake bar {i}"),
-                shape: WallShape::Mesh(bar_mesh.clone()),
-                material: steel,
-                body,
-            });
+            let mesh = match &defect {
+                Some((k, m)) if *k == i => m.clone(),
+                _ => bar_mesh.clone(),
+            };
+            world.add_wall(Wall { name: format!("rake bar {i}"), shape: WallShape::Mesh(mesh), material: steel, body });
             bars.push(body);
         }
         let dev = Self {
@@ -218,6 +248,7 @@ impl Device {
             counting_s_m: cd - cfg.counting.line_below_top_m,
             chain_width_m: c.width_m,
             bar_height_m: c.bar_height_m,
+            box_body,
             chain_body,
             surface_moves: c.surface_moves,
             sprockets,

@@ -1,7 +1,7 @@
 //! The seed-filling run (paper section 2.5): billets generated into the box, the chain starts, the
 //! bars carry billets past the counting line, the box empties; fill events and rates come out.
 
-use crate::chain::{ChainSource, ChainState, UniformChain};
+use crate::chain::{ChainSource, ChainState, ChordalChain, UniformChain};
 use crate::config::{FeedMode, SeedFillingConfig};
 use crate::counter::{FillCounter, FillEvent, Pocket, Rates};
 use crate::device::{Device, DeviceError};
@@ -47,7 +47,9 @@ pub struct DeviceMaterials {
     pub steel: MaterialId,
 }
 
-/// The material table of Table 1 (billet, steel and their pairs).
+/// The material table of Table 1 (billet, steel and their pairs). A seed-filling run builds it from
+/// [`SeedFillingConfig::effective_materials`] and [`SeedFillingConfig::effective_contacts`] (with
+/// `[extensions.material_parameters]` applied).
 pub fn material_table(m: &crate::config::Materials, c: &crate::config::Contacts) -> (MaterialTable, DeviceMaterials) {
     let mut t = MaterialTable::new();
     let billet = t.add(m.billet.material());
@@ -103,6 +105,12 @@ pub struct SeedFilling {
     feed: Option<ParticleFactory>,
     feed_tokens: Real,
     chain_state: ChainState,
+    /// `[extensions.chain_vibration]`'s along-chain vibration: amplitude (m), frequency (Hz); `None` when
+    /// off or of zero amplitude.
+    vibration: Option<(Real, Real)>,
+    /// Largest chain travel so far (m): with the vibration on, a bar is counted when it first passes the
+    /// counting line, not again when it swings back and forth across it.
+    max_travel_m: Real,
     box_remaining: u32,
     generated: u32,
     thrown: u32,
@@ -123,7 +131,7 @@ pub struct SeedFilling {
 pub fn build_device(
     config: &SeedFillingConfig,
 ) -> Result<(DemWorld, Device, FillCounter, DeviceMaterials), DeviceError> {
-    let (mats, ids) = material_table(&config.materials, &config.contact);
+    let (mats, ids) = material_table(&config.effective_materials(), &config.effective_contacts());
     // Anything far outside the device has escaped (a billet thrown sideways): remove it.
     let domain = Aabb::new(Vec3::new(-3.0, -3.0, -2.0), Vec3::new(3.0, 3.0, 3.0));
     let mut world = DemWorld::new(config.simulation.world_params(config.time_step_s(), domain), mats);
@@ -147,10 +155,10 @@ impl SeedFilling {
     pub fn new(config: &SeedFillingConfig) -> Result<Self, DeviceError> {
         let config = config.clone();
         let (world, device, counter, ids) = build_device(&config)?;
-        let b = &config.billets;
-        let shape = b.shape();
+        let b = &config.effective_billets();
+        let shape = config.billet_shape();
         let region = device.insertion_region();
-        let density = config.materials.billet.density_kg_m3;
+        let density = config.effective_materials().billet.density_kg_m3;
         let seed = config.simulation.seed;
         let factory = ParticleFactory::new(
             shape.clone(),
@@ -165,6 +173,12 @@ impl SeedFilling {
         let feed = (config.feed.mode != FeedMode::Off).then(|| {
             ParticleFactory::new(shape, b.diameter(), density, ids.billet, region, 0.0, 0, seed ^ 0x9e37_79b9_7f4a_7c15)
         });
+        let vibration = config
+            .extensions
+            .chain_vibration
+            .as_ref()
+            .filter(|v| v.amplitude_m > 0.0)
+            .map(|v| (v.amplitude_m, v.frequency_hz));
         Ok(Self {
             config,
             world,
@@ -174,6 +188,8 @@ impl SeedFilling {
             feed,
             feed_tokens: 0.0,
             chain_state: ChainState::default(),
+            vibration,
+            max_travel_m: 0.0,
             box_remaining: 0,
             generated: 0,
             thrown: 0,
@@ -279,12 +295,14 @@ impl SeedFilling {
     }
 
     /// Moves the chain to `state` instantly, without simulating the motion (to start mid-way, or to set
-    /// up a test): bars that pass the lower tangent point are armed, no bar is counted.
+    /// up a test): bars that pass the lower tangent point are armed, no bar is counted. `state` is taken as
+    /// it is (no `[extensions.chain_vibration]` added).
     pub fn jump_chain(&mut self, state: ChainState) {
         let before = self.chain_state;
         let _ = self.counter.crossings(&self.device, &before, &state);
         self.device.set_chain(&mut self.world, state);
         self.chain_state = state;
+        self.max_travel_m = state.travel_m;
     }
 
     /// Billets in bar `bar`'s pocket now, with the chain at `state`.
@@ -302,11 +320,25 @@ impl SeedFilling {
             .collect()
     }
 
+    /// The chain state the device takes for the source's `state` at time `t_s` (s): with
+    /// `[extensions.chain_vibration]` of amplitude A > 0 the vibration along the chain
+    /// ([`ChainState::vibrated`]) added, otherwise `state` itself.
+    pub fn device_chain_state(&self, state: ChainState, t_s: Real) -> ChainState {
+        match self.vibration {
+            Some((a, f)) => state.vibrated(a, f, t_s),
+            None => state,
+        }
+    }
+
     /// Advances one step with the chain at `state` at the end of the step; reports fills to `hooks`.
+    /// With `[extensions.chain_vibration]` the bars, the chain strip, the sprockets and the counter see
+    /// [`SeedFilling::device_chain_state`] (the source's state with the vibration at the step's end time),
+    /// and [`SeedFilling::chain_state`] returns that.
     pub fn step(&mut self, state: ChainState, hooks: &mut dyn FillHooks) {
         if self.world.steps() == 0 {
             self.housekeeping();
         }
+        let state = self.device_chain_state(state, self.world.time() + self.world.params.time_step_s);
         let before = self.chain_state;
         self.device.set_chain(&mut self.world, state);
         self.world.step();
@@ -314,7 +346,14 @@ impl SeedFilling {
         self.chain_state = state;
         let t = self.world.time();
         let dt = self.world.params.time_step_s;
-        let crossings = self.counter.crossings(&self.device, &before, &state);
+        let crossings = if self.vibration.is_some() {
+            // Only travel beyond the furthest so far can carry a bar across the line for the first time.
+            let from = ChainState { travel_m: self.max_travel_m, ..before };
+            self.max_travel_m = self.max_travel_m.max(state.travel_m);
+            self.counter.crossings(&self.device, &from, &state)
+        } else {
+            self.counter.crossings(&self.device, &before, &state)
+        };
         if !crossings.is_empty() {
             let billets = self.billets();
             for (bar, frac) in crossings {
@@ -391,9 +430,27 @@ impl SeedFilling {
     }
 }
 
-/// Runs the seed-filling experiment with the paper's uniform chain speed.
+/// The chain source of a seed-filling run without a drive model (`canetwin fill`, `sweep`): the paper's
+/// uniform chain at `[chain] speed_mps` from `start_s` ([`UniformChain`]), or with
+/// `[extensions.chain_vibration] chordal_action = true` the same mean speed through the drive sprocket's
+/// chordal action ([`ChordalChain`], `[chain]` pitch and sprocket teeth).
+pub fn chain_source(config: &SeedFillingConfig) -> Box<dyn ChainSource + Send> {
+    let c = &config.chain;
+    match &config.extensions.chain_vibration {
+        Some(v) if v.chordal_action => Box::new(ChordalChain {
+            speed_mps: c.speed_mps,
+            start_s: c.start_s,
+            pitch_m: c.pitch_m,
+            teeth: c.sprocket_teeth,
+        }),
+        _ => Box::new(UniformChain { speed_mps: c.speed_mps, start_s: c.start_s }),
+    }
+}
+
+/// Runs the seed-filling experiment with the paper's uniform chain speed (or its chordal action,
+/// [`chain_source`]).
 pub fn run_seed_filling(config: &SeedFillingConfig, hooks: &mut dyn FillHooks) -> Result<FillOutcome, DeviceError> {
     let run = SeedFilling::new(config)?;
-    let mut chain = UniformChain { speed_mps: config.chain.speed_mps, start_s: config.chain.start_s };
-    Ok(run.run(&mut chain, hooks))
+    let mut chain = chain_source(config);
+    Ok(run.run(chain.as_mut(), hooks))
 }

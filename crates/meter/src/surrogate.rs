@@ -9,6 +9,7 @@
 //! the same way. Successive bars are correlated in the DEM (a bar that took many billets leaves a hollow);
 //! the previous count is a feature, and the calibration reports how much it improves the likelihood.
 
+use crate::extensions::Extensions;
 use serde::{Deserialize, Serialize};
 
 /// Format tag of a surrogate file.
@@ -144,11 +145,18 @@ impl FillModel {
 
     /// P(count = k) for k = 0, 1, 2, 3, 4+.
     pub fn probabilities(&self, x: &FillInputs) -> [f64; CATEGORIES] {
-        let eta = self.eta(x);
+        self.probabilities_shifted(x, Shift::NONE)
+    }
+
+    /// P(count = k) with an extension's shift of the linear predictor and scale of the latent variable:
+    /// P(count ≤ k) = σ((c_k − η − shift) / scale).
+    pub fn probabilities_shifted(&self, x: &FillInputs, shift: Shift) -> [f64; CATEGORIES] {
+        let eta = self.eta(x) + shift.eta;
+        let s = shift.scale.max(1e-6);
         let mut p = [0.0; CATEGORIES];
         let mut below = 0.0;
         for k in 0..4 {
-            let c = sigmoid(self.cuts[k] - eta);
+            let c = sigmoid((self.cuts[k] - eta) / s);
             p[k] = (c - below).max(0.0);
             below = c;
         }
@@ -158,7 +166,12 @@ impl FillModel {
 
     /// A count drawn with the uniform number `u` in [0, 1) (4 stands for 4+; see [`FillModel::draw_count`]).
     pub fn draw_category(&self, x: &FillInputs, u: f64) -> u32 {
-        let p = self.probabilities(x);
+        self.draw_category_shifted(x, Shift::NONE, u)
+    }
+
+    /// [`FillModel::draw_category`] under an extension's [`Shift`].
+    pub fn draw_category_shifted(&self, x: &FillInputs, shift: Shift, u: f64) -> u32 {
+        let p = self.probabilities_shifted(x, shift);
         let mut acc = 0.0;
         for (k, pk) in p.iter().enumerate() {
             acc += pk;
@@ -172,7 +185,12 @@ impl FillModel {
     /// A count drawn with uniforms `u` and `u_tail` in [0, 1): the category, and for 4+ a count of 4 or
     /// more with the calibration's tail (`tail_mean` billets above 4 on average, geometric).
     pub fn draw_count(&self, x: &FillInputs, u: f64, u_tail: f64, tail_mean: f64) -> u32 {
-        let k = self.draw_category(x, u);
+        self.draw_count_shifted(x, Shift::NONE, u, u_tail, tail_mean)
+    }
+
+    /// [`FillModel::draw_count`] under an extension's [`Shift`].
+    pub fn draw_count_shifted(&self, x: &FillInputs, shift: Shift, u: f64, u_tail: f64, tail_mean: f64) -> u32 {
+        let k = self.draw_category_shifted(x, shift, u);
         if k < 4 || tail_mean <= 0.0 {
             return k;
         }
@@ -422,6 +440,9 @@ pub struct SurrogateFile {
     pub design: Vec<DesignPoint>,
     /// The fit.
     pub fit: FitReport,
+    /// Calibrated effects of the fill-related model extensions (absent: not calibrated).
+    #[serde(default, skip_serializing_if = "ExtensionEffects::is_empty")]
+    pub extensions: ExtensionEffects,
 }
 
 impl SurrogateFile {
@@ -446,6 +467,209 @@ impl SurrogateFile {
     /// The file as TOML text.
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("a surrogate file serialises")
+    }
+}
+
+/// What an extension does to one bar's count distribution: η → η + `eta`, and the latent variable's
+/// scale (1 = the baseline's spread; > 1 a broader distribution).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Shift {
+    /// Added to the linear predictor η (positive: more billets).
+    pub eta: f64,
+    /// Scale of the latent logistic variable (> 0).
+    pub scale: f64,
+}
+
+impl Shift {
+    /// No change.
+    pub const NONE: Shift = Shift { eta: 0.0, scale: 1.0 };
+
+    /// Both shifts together (η shifts add, scales multiply).
+    pub fn then(self, other: Shift) -> Shift {
+        Shift { eta: self.eta + other.eta, scale: self.scale * other.scale }
+    }
+}
+
+/// The calibrated effect of a vibration (chain or box) with peak acceleration Γ (in g), through
+/// z = ln(1 + Γ): η shift z·(`shift` + `shift_angle`·a) with a = (θ − 112°)/15°, and scale exp(`log_scale`·z).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VibrationEffect {
+    /// η shift per unit of z.
+    pub shift: f64,
+    /// Its change per unit of the angle feature a.
+    pub shift_angle: f64,
+    /// Log-scale per unit of z.
+    pub log_scale: f64,
+    /// Bars of the DEM runs it was fitted to.
+    pub bars: usize,
+}
+
+impl VibrationEffect {
+    /// The shift at peak acceleration `accel_g` (g) and chain angle `angle_deg` (degrees).
+    pub fn shift(&self, accel_g: f64, angle_deg: f64) -> Shift {
+        let z = (1.0 + accel_g.max(0.0)).ln();
+        let a = (angle_deg - ANGLE_C) / ANGLE_S;
+        Shift { eta: z * (self.shift + self.shift_angle * a), scale: (self.log_scale * z).exp() }
+    }
+}
+
+/// The calibrated effect of a rake bar's height loss h on that bar: η shift `shift_per_cm`·(h / 1 cm).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DefectEffect {
+    /// η shift per centimetre of height loss.
+    pub shift_per_cm: f64,
+    /// Bars of the defective bar in the DEM runs it was fitted to.
+    pub bars: usize,
+}
+
+/// The calibrated effect of the billet shape: η shift `length_shift`·ΔL/1 cm + `bent_shift`·f_b·(bend/15°),
+/// scale exp(`length_log_scale`·ΔL/1 cm), ΔL the length change, f_b the bent share.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ShapeEffect {
+    /// η shift per centimetre of billet length above the baseline's.
+    pub length_shift: f64,
+    /// Log-scale per centimetre of length.
+    pub length_log_scale: f64,
+    /// η shift per unit of bent share × bend / 15°.
+    pub bent_shift: f64,
+    /// Bars of the DEM runs it was fitted to.
+    pub bars: usize,
+}
+
+/// The calibrated effect of the material parameters: η shift Σ c_k ln(factor_k) over the friction and
+/// restitution factors, plus c_ρ ln(ρ/ρ₀) for the density.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MaterialEffect {
+    /// c for the billet–billet static friction factor.
+    pub billet_billet_friction: f64,
+    /// c for the billet–steel static friction factor.
+    pub billet_steel_friction: f64,
+    /// c for the rolling friction factor.
+    pub rolling_friction: f64,
+    /// c for the restitution factor.
+    pub restitution: f64,
+    /// c for the density ratio.
+    pub density: f64,
+    /// Bars of the DEM runs it was fitted to.
+    pub bars: usize,
+}
+
+/// Calibrated effects of the fill-related extensions on the count model (`[extensions.*]` of a surrogate
+/// file). An extension without a calibrated effect cannot run in the surrogate fidelity.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExtensionEffects {
+    /// `chain_vibration` (rig vibration and chordal action, by their peak along-chain acceleration).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub chain_vibration: Option<VibrationEffect>,
+    /// `box_vibration`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub box_vibration: Option<VibrationEffect>,
+    /// `defective_rake_bar`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub defective_rake_bar: Option<DefectEffect>,
+    /// `billet_shape`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub billet_shape: Option<ShapeEffect>,
+    /// `material_parameters`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub material_parameters: Option<MaterialEffect>,
+}
+
+/// A fill-related extension that is on but has no calibrated effect in the surrogate file.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("the surrogate has no calibrated effect for `{0}` (run `canetwin calibrate --extensions`)")]
+pub struct Uncalibrated(pub &'static str);
+
+impl ExtensionEffects {
+    /// Whether nothing is calibrated.
+    pub fn is_empty(&self) -> bool {
+        self.chain_vibration.is_none()
+            && self.box_vibration.is_none()
+            && self.defective_rake_bar.is_none()
+            && self.billet_shape.is_none()
+            && self.material_parameters.is_none()
+    }
+
+    /// Checks that every fill-related mechanism on in `ext` has an effect.
+    pub fn check(&self, ext: &Extensions) -> Result<(), Uncalibrated> {
+        let need = [
+            (ext.chain_vibration.is_some(), self.chain_vibration.is_some(), "chain_vibration"),
+            (ext.box_vibration.is_some(), self.box_vibration.is_some(), "box_vibration"),
+            (ext.defective_rake_bar.is_some(), self.defective_rake_bar.is_some(), "defective_rake_bar"),
+            (ext.billet_shape.is_some(), self.billet_shape.is_some(), "billet_shape"),
+            (ext.material_parameters.is_some(), self.material_parameters.is_some(), "material_parameters"),
+        ];
+        match need.iter().find(|(on, have, _)| *on && !*have) {
+            Some((_, _, name)) => Err(Uncalibrated(name)),
+            None => Ok(()),
+        }
+    }
+
+    /// The shift of bar `bar_index`'s count under `ext` at chain angle `angle_deg` (degrees) and drive-wheel
+    /// speed `rpm`, for a device whose baseline billets are `base` (length, mean diameter, density) and
+    /// whose sprocket has pitch radius `pitch_radius_m` (m) and `teeth` teeth. Mechanisms without an
+    /// effect are ignored here (see [`ExtensionEffects::check`]).
+    pub fn shift(&self, ext: &Extensions, bar_index: u32, angle_deg: f64, rpm: f64, base: &Baseline) -> Shift {
+        let mut s = Shift::NONE;
+        if let (Some(c), Some(e)) = (&ext.chain_vibration, &self.chain_vibration) {
+            let g = c.vibration_g() + c.chordal_g(rpm, base.pitch_radius_m, base.teeth);
+            s = s.then(e.shift(g, angle_deg));
+        }
+        if let (Some(b), Some(e)) = (&ext.box_vibration, &self.box_vibration) {
+            s = s.then(e.shift(b.vibration_g(), angle_deg));
+        }
+        if let (Some(d), Some(e)) = (&ext.defective_rake_bar, &self.defective_rake_bar)
+            && d.bar_index == bar_index
+        {
+            s = s.then(Shift { eta: e.shift_per_cm * d.height_loss_m / 0.01, scale: 1.0 });
+        }
+        if let (Some(b), Some(e)) = (&ext.billet_shape, &self.billet_shape) {
+            let dl = if b.length_m > 0.0 { (b.length_m - base.length_m) / 0.01 } else { 0.0 };
+            let bent = b.bent_fraction * b.bend_deg / 15.0;
+            s = s
+                .then(Shift { eta: e.length_shift * dl + e.bent_shift * bent, scale: (e.length_log_scale * dl).exp() });
+        }
+        if let (Some(m), Some(e)) = (&ext.material_parameters, &self.material_parameters) {
+            let rho =
+                if m.billet_density_kg_m3 > 0.0 { (m.billet_density_kg_m3 / base.density_kg_m3).ln() } else { 0.0 };
+            let eta = e.billet_billet_friction * m.billet_billet_friction_factor.ln()
+                + e.billet_steel_friction * m.billet_steel_friction_factor.ln()
+                + e.rolling_friction * m.rolling_friction_factor.ln()
+                + e.restitution * m.restitution_factor.ln()
+                + e.density * rho;
+            s = s.then(Shift { eta, scale: 1.0 });
+        }
+        s
+    }
+}
+
+/// The baseline device's values the extensions are relative to.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Baseline {
+    /// Billet length parameter (m).
+    pub length_m: f64,
+    /// Billet density (kg/m³).
+    pub density_kg_m3: f64,
+    /// Sprocket pitch radius (m).
+    pub pitch_radius_m: f64,
+    /// Sprocket teeth.
+    pub teeth: u32,
+}
+
+impl Baseline {
+    /// The values of a seed-filling configuration.
+    pub fn of(config: &crate::config::SeedFillingConfig) -> Self {
+        Self {
+            length_m: config.billets.length_m,
+            density_kg_m3: config.materials.billet.density_kg_m3,
+            pitch_radius_m: config.chain.pitch_radius_m(),
+            teeth: config.chain.sprocket_teeth,
+        }
     }
 }
 
@@ -529,6 +753,10 @@ mod tests {
             bar_force: BarForceModel { coefficients: [1.0, 2.0, 0.0] },
             design: vec![DesignPoint { angle_deg: 117.0, rpm: 90.0, seeds: vec![1, 2], bars: 170 }],
             fit: FitReport { bars: 170, log_likelihood: -200.0, log_likelihood_without_prev: -210.0, iterations: 30 },
+            extensions: ExtensionEffects {
+                defective_rake_bar: Some(DefectEffect { shift_per_cm: -0.8, bars: 40 }),
+                ..Default::default()
+            },
         };
         let text = f.to_toml();
         assert_eq!(SurrogateFile::parse("s.toml", &text).unwrap(), f);

@@ -59,6 +59,10 @@ pub struct TwinSection {
     pub surrogate: String,
     /// Step of the surrogate fidelity (s; default 0.001: the drive sub-steps within it).
     pub surrogate_time_step_s: f64,
+    /// Moving mass of the chain and its bars (kg; default 4: about two thirds of the drive's reflected
+    /// inertia 0.05 kg·m² at the 0.0889-m lever). A `chain_vibration` of amplitude A at f loads the drive with
+    /// this mass × A (2πf)² along the chain.
+    pub chain_mass_kg: f64,
 }
 
 impl Default for TwinSection {
@@ -79,6 +83,7 @@ impl Default for TwinSection {
             drop_delay_s: 0.25,
             surrogate: String::new(),
             surrogate_time_step_s: 0.001,
+            chain_mass_kg: 4.0,
         }
     }
 }
@@ -269,6 +274,7 @@ impl ScenarioConfig for TwinConfig {
         check(src, pos(t.billets_per_bar), "twin.billets_per_bar", "must be > 0")?;
         check(src, pos(t.ratio_rpm_per_kmh), "twin.ratio_rpm_per_kmh", "must be > 0")?;
         check(src, nonneg(t.drop_delay_s), "twin.drop_delay_s", "must be >= 0")?;
+        check(src, nonneg(t.chain_mass_kg), "twin.chain_mass_kg", "must be >= 0")?;
         check(
             src,
             pos(t.surrogate_time_step_s) && t.surrogate_time_step_s <= 0.01,

@@ -173,6 +173,32 @@ pub struct RunSettings {
     pub gearing: Gearing,
     /// Keep every Hall edge in the outcome.
     pub keep_hall: bool,
+    /// A vibration of the chain along its path (`chain_vibration`): its inertial load on the drive.
+    pub chain_shake: ChainShake,
+}
+
+/// The drive's load from a chain vibrating along its path with displacement A sin(2πft): the chain's
+/// moving mass m accelerated at −A (2πf)² sin(2πft) needs the force m A (2πf)² sin(2πft) (N) along the
+/// chain, on top of the billets' load, while the chain runs.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ChainShake {
+    /// Amplitude A (m); 0 = none.
+    pub amplitude_m: f64,
+    /// Frequency f (Hz).
+    pub frequency_hz: f64,
+    /// Moving mass m (kg).
+    pub mass_kg: f64,
+}
+
+impl ChainShake {
+    /// The force (N) at time `t_s` (s) with the chain moving at `speed_mps` (m/s).
+    pub fn force_n(&self, t_s: f64, speed_mps: f64) -> f64 {
+        if self.amplitude_m <= 0.0 || speed_mps.abs() < 1e-3 {
+            return 0.0;
+        }
+        let w = std::f64::consts::TAU * self.frequency_hz;
+        self.mass_kg * self.amplitude_m * w * w * (w * t_s).sin()
+    }
 }
 
 /// The wheel: the hydraulic plant, or a wheel turned at the imposed speed.
@@ -282,7 +308,9 @@ impl<'a, M: MeterModel> Twin<'a, M> {
                 }
                 _ => 0.0,
             };
-            let force = self.meter.bar_force_n() + jam_force(&chain);
+            let force = self.meter.bar_force_n()
+                + jam_force(&chain)
+                + self.settings.chain_shake.force_n(t_cur, chain.speed_mps);
 
             // The drive from t_cur to t1, split at control instants.
             loop {

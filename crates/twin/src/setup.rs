@@ -1,7 +1,7 @@
 //! A twin assembled from its configuration, and the trial folder of what it produced.
 
 use crate::config::{AntiWindupChoice, ControllerSection, EstimatorChoice, Fidelity, TwinConfig};
-use crate::cosim::{RunSettings, Twin, TwinOutcome, TwinSink};
+use crate::cosim::{ChainShake, RunSettings, Twin, TwinOutcome, TwinSink};
 use crate::meter::{DemMeter, EmptyMeter};
 use crate::profile::{ProfileError, SpeedProfile};
 use crate::row::{RowStats, row_stats};
@@ -13,10 +13,11 @@ use canetwin_control::estimator::{
 };
 use canetwin_control::pi::{AntiWindup, PiConfig};
 use canetwin_dem::config::ConfigError;
-use canetwin_drive::{HallConfig, HallSensor, Plant};
+use canetwin_drive::{DriveConfig, HallConfig, HallSensor, Plant};
 use canetwin_meter::config::{Loaded, SeedFillingConfig};
 use canetwin_meter::counter::FillEvent;
 use canetwin_meter::device::DeviceError;
+use canetwin_meter::extensions::Extensions;
 use canetwin_trial::{
     DriveRow, FillRow, HallRow, LandingRow, Profile, ProfileQuantity, ProfileRow, Trial, TrialKind, TrialMeta,
 };
@@ -39,6 +40,35 @@ pub enum SetupError {
     Mismatch(String),
 }
 
+/// Applies the drive-side model extensions to the drive's configuration: `hall_missing_magnet` and
+/// `hall_double_pulse` become Hall-sensor faults, `motor_leakage` the motor's leakage coefficient,
+/// `chain_vibration`'s chordal action the sprocket's.
+pub fn apply_drive_extensions(drive: &mut DriveConfig, ext: &Extensions) -> Result<(), String> {
+    if let Some(m) = &ext.hall_missing_magnet {
+        if m.magnet_index >= drive.hall.magnets {
+            return Err(format!(
+                "hall_missing_magnet.magnet_index = {} but the wheel has {} magnets",
+                m.magnet_index, drive.hall.magnets
+            ));
+        }
+        drive.hall.faults.missing_magnet = Some(m.magnet_index);
+    }
+    if let Some(d) = &ext.hall_double_pulse {
+        drive.hall.faults.double_pulse_probability = d.probability;
+    }
+    if let Some(l) = &ext.motor_leakage
+        && l.leakage_m3_per_s_pa > 0.0
+    {
+        drive.plant.leakage_m3_per_s_pa = l.leakage_m3_per_s_pa;
+    }
+    if let Some(c) = &ext.chain_vibration
+        && c.chordal_action
+    {
+        drive.plant.chordal_action = true;
+    }
+    Ok(())
+}
+
 /// Everything a twin run needs, resolved: both configurations, the profile, the schedule.
 #[derive(Clone, Debug)]
 pub struct Prepared {
@@ -58,10 +88,12 @@ impl Prepared {
     /// Resolves a twin configuration: the meter's configuration (already overridden by the caller if
     /// wanted) and an optional profile file.
     pub fn new(
-        twin: Loaded<TwinConfig>,
+        mut twin: Loaded<TwinConfig>,
         meter: Loaded<SeedFillingConfig>,
         profile_path: Option<&Path>,
     ) -> Result<Self, SetupError> {
+        apply_drive_extensions(&mut twin.config.drive, &meter.config.extensions)
+            .map_err(|m| SetupError::Mismatch(format!("{}: {m}", meter.source.path)))?;
         let t = &twin.config;
         let plant = &t.drive.plant;
         let chain = &meter.config.chain;
@@ -168,6 +200,12 @@ impl Prepared {
             jam: self.twin.config.jam,
             gearing: self.gearing,
             keep_hall: t.keep_hall,
+            chain_shake: match &self.meter.config.extensions.chain_vibration {
+                Some(c) => {
+                    ChainShake { amplitude_m: c.amplitude_m, frequency_hz: c.frequency_hz, mass_kg: t.chain_mass_kg }
+                }
+                None => ChainShake::default(),
+            },
         }
     }
 

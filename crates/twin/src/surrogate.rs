@@ -14,7 +14,7 @@ use canetwin_meter::config::{FeedMode, SeedFillingConfig};
 use canetwin_meter::counter::{FillCounter, FillEvent};
 use canetwin_meter::device::{Device, DeviceError};
 use canetwin_meter::filling::build_device;
-use canetwin_meter::surrogate::{FillInputs, SurrogateFile};
+use canetwin_meter::surrogate::{Baseline, FillInputs, SurrogateFile};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::collections::VecDeque;
@@ -42,12 +42,14 @@ pub struct SurrogateMeter {
     /// Arc from the counting line to the discharge point over the top sprocket (m).
     to_top_m: f64,
     bar_force_n: f64,
+    baseline: Baseline,
 }
 
 impl SurrogateMeter {
     /// A surrogate meter for `config` (geometry, billets loaded, generation rate, feed, counting window,
     /// seed) stepping at `time_step_s` (s).
     pub fn new(model: SurrogateFile, config: &SeedFillingConfig, time_step_s: f64) -> Result<Self, DeviceError> {
+        model.extensions.check(&config.extensions)?;
         let (_, device, counter, _) = build_device(config)?;
         // The top of the loop: a quarter turn past the upper tangent point, where the bar tips its billets.
         let top = device.chain.centre_distance_m + 0.5 * std::f64::consts::PI * device.chain.radius_m;
@@ -69,6 +71,7 @@ impl SurrogateMeter {
             in_transit: VecDeque::new(),
             to_top_m,
             bar_force_n: 0.0,
+            baseline: Baseline::of(config),
         })
     }
 
@@ -121,8 +124,13 @@ impl MeterModel for SurrogateMeter {
                 box_remaining: self.box_remaining.floor(),
                 prev_count: self.prev_count,
             };
+            let shift = self.model.extensions.shift(&self.config.extensions, bar as u32, angle, x.rpm, &self.baseline);
             let (u, v): (f64, f64) = (self.rng.random(), self.rng.random());
-            let count = self.model.model.draw_count(&x, u, v, self.model.tail_mean).min(self.box_remaining as u32);
+            let count = self
+                .model
+                .model
+                .draw_count_shifted(&x, shift, u, v, self.model.tail_mean)
+                .min(self.box_remaining as u32);
             let tc = t0 + frac * self.dt;
             if let Some(e) = self.counter.record(tc, bar, count, chain.speed_mps, self.box_remaining as u32) {
                 events.fills.push(e);

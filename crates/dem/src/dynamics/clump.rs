@@ -118,6 +118,32 @@ impl ClumpTemplate {
         Self::from_spheres(&centres, &vec![r; count], density_kg_m3, resolution)
     }
 
+    /// A row of `count` equal spheres of diameter `d` (m) like [`ClumpTemplate::row`], bent at its middle by
+    /// `bend_deg` (degrees): a sphere at distance s along the straight row's x axis sits at
+    /// (s cos(β/2), |s| sin(β/2), 0) of the design frame, so each half is tilted by β/2 from the straight
+    /// axis, both in the xy plane, and the axes of the two halves meet at the middle at the angle β (the
+    /// outer centres keep their distance (length − d)/2 from the middle). β = 0 is the straight row.
+    pub fn bent_row(
+        count: usize,
+        diameter_m: Real,
+        length_m: Real,
+        bend_deg: Real,
+        density_kg_m3: Real,
+        resolution: usize,
+    ) -> Self {
+        assert!(count >= 1);
+        let r = 0.5 * diameter_m;
+        let half = 0.5 * (length_m - diameter_m).max(0.0);
+        let (sb, cb) = (0.5 * bend_deg.to_radians()).sin_cos();
+        let centres: Vec<Vec3> = (0..count)
+            .map(|k| {
+                let s = if count == 1 { 0.0 } else { -half + 2.0 * half * k as Real / (count - 1) as Real };
+                Vec3::new(s * cb, s.abs() * sb, 0.0)
+            })
+            .collect();
+        Self::from_spheres(&centres, &vec![r; count], density_kg_m3, resolution)
+    }
+
     /// A clump from sphere centres and radii in a design frame (m), uniform density (kg/m³); mass
     /// properties by [`mass_properties_of_union`] at `resolution`.
     pub fn from_spheres(centres: &[Vec3], radii: &[Real], density_kg_m3: Real, resolution: usize) -> Self {

@@ -1,0 +1,310 @@
+//! `canetwin diagnose --table`: a condition table (Sq per angle, as the paper gives it) against the twin, with
+//! the surrogate or with DEM seed-filling runs for the final numbers (`spec/diagnosis.md`, "The paper's data").
+
+use crate::output::{write_atomic, write_json};
+use crate::progress;
+use anyhow::{Context, Result};
+use canetwin_diagnose::sim::SimSetup;
+use canetwin_diagnose::table::{Family, SimSq, TableDiagnosis, diagnose_table, families};
+use canetwin_diagnose::{DiagnoseError, Verdict};
+use canetwin_meter::extensions::Extensions;
+use canetwin_meter::surrogate::SurrogateFile;
+use canetwin_plot::{Chart, Series, SeriesKind, write_png, write_svg};
+use canetwin_twin::config::Fidelity;
+use canetwin_twin::cosim::{ChainMode, NoSink};
+use canetwin_twin::setup::Prepared;
+use std::collections::HashMap;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// Surrogate runs per angle and evaluation.
+const SURROGATE_RUNS: u64 = 24;
+/// DEM runs per angle and evaluation.
+const DEM_RUNS: u64 = 2;
+
+/// The paper's condition: 200 billets, the chain at the uniform speed, the box emptying (no feed).
+fn surrogate_sq(s: &SimSetup, surrogate: &SurrogateFile, angle: f64, ext: &Extensions) -> Result<SimSq, DiagnoseError> {
+    let (mut singles, mut bars) = (0usize, 0usize);
+    for seed in 1..=SURROGATE_RUNS {
+        let mut twin = s.twin.clone();
+        twin.config.twin.fidelity = Fidelity::Surrogate;
+        twin.config.twin.mode = ChainMode::Imposed;
+        twin.config.twin.duration_s = s.meter.config.simulation.end_time_s;
+        let mut meter = s.meter.clone();
+        meter.config.chain.angle_deg = angle;
+        meter.config.simulation.seed = 5000 + seed;
+        meter.config.extensions = ext.clone();
+        let _ = surrogate;
+        let p = Prepared::new(twin, meter, None).map_err(|e| DiagnoseError::Simulation(e.to_string()))?;
+        let mut c = p.builtin_controller();
+        let o = p.run(&mut c, &mut NoSink).map_err(|e| DiagnoseError::Simulation(e.to_string()))?;
+        singles += o.fills.iter().filter(|f| f.count == 1).count();
+        bars += o.fills.len();
+    }
+    Ok(SimSq { sq: singles as f64 / bars.max(1) as f64, bars_per_run: bars as f64 / SURROGATE_RUNS as f64 })
+}
+
+fn dem_sq(s: &SimSetup, angle: f64, ext: &Extensions) -> Result<SimSq, DiagnoseError> {
+    let seeds: Vec<u64> = (1..=DEM_RUNS).collect();
+    let out: Vec<Result<(usize, usize), String>> = std::thread::scope(|sc| {
+        let hs: Vec<_> = seeds
+            .iter()
+            .map(|&seed| {
+                sc.spawn(move || {
+                    let mut c = s.meter.config.clone();
+                    c.chain.angle_deg = angle;
+                    c.simulation.seed = seed;
+                    c.extensions = ext.clone();
+                    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().map_err(|e| e.to_string())?;
+                    let o = pool
+                        .install(|| canetwin_meter::run_seed_filling(&c, &mut canetwin_meter::NoHooks))
+                        .map_err(|e| e.to_string())?;
+                    Ok((o.events.iter().filter(|e| e.count == 1).count(), o.events.len()))
+                })
+            })
+            .collect();
+        hs.into_iter().map(|h| h.join().unwrap_or_else(|_| Err("a DEM run panicked".into()))).collect()
+    });
+    let (mut singles, mut bars) = (0, 0);
+    for r in out {
+        let (a, b) = r.map_err(DiagnoseError::Simulation)?;
+        singles += a;
+        bars += b;
+    }
+    Ok(SimSq { sq: singles as f64 / bars.max(1) as f64, bars_per_run: bars as f64 / DEM_RUNS as f64 })
+}
+
+fn cached<'a>(
+    cache: &'a mut HashMap<(u64, String), SimSq>,
+    f: &'a mut dyn FnMut(f64, &Extensions) -> Result<SimSq, DiagnoseError>,
+) -> impl FnMut(f64, &Extensions) -> Result<SimSq, DiagnoseError> + 'a {
+    move |a, e| {
+        let key = (a.to_bits(), e.to_toml());
+        if let Some(v) = cache.get(&key) {
+            return Ok(*v);
+        }
+        let v = f(a, e)?;
+        cache.insert(key, v);
+        Ok(v)
+    }
+}
+
+/// Runs the table diagnosis and writes diagnosis.json, report.md, sq_vs_angle.svg/png, extension.toml.
+pub fn run(
+    table: &Path,
+    s: &SimSetup,
+    surrogate: &SurrogateFile,
+    fidelity: &str,
+    quiet: bool,
+    out: &Path,
+) -> Result<()> {
+    let rows = canetwin_trial::read_conditions(table).with_context(|| format!("reading {}", table.display()))?;
+    let m = &s.meter.config;
+    let fams = families(m.chain.bar_height_m, m.billets.length_m);
+    let pb = progress::spinner(quiet, "table diagnosis");
+    let mut say = |what: &str| pb.set_message(what.to_string());
+    let t0 = std::time::Instant::now();
+    let mut cache = HashMap::new();
+    let mut sur = |a: f64, e: &Extensions| surrogate_sq(s, surrogate, a, e);
+    let mut sim = cached(&mut cache, &mut sur);
+    let screen = diagnose_table(&rows, &fams, SURROGATE_RUNS as usize, "surrogate", &mut sim, &mut say)?;
+    let d = if fidelity == "dem" {
+        // The DEM for the final numbers: the two best mechanisms of the surrogate's screening, each on a
+        // three-point grid around its fitted value.
+        let mut picked: Vec<Family> = Vec::new();
+        let mut names = Vec::new();
+        for c in &screen.candidates {
+            if names.contains(&c.mechanism) {
+                continue;
+            }
+            names.push(c.mechanism);
+            if let Some(f) = fams.iter().find(|f| f.variant == c.variant) {
+                let base = f.grid.iter().copied().find(|x| (f.make)(*x) == (f.make)(f.grid[0])).unwrap_or(f.grid[0]);
+                let neutral = neutral_value(f, base);
+                let x = c.parameter.1;
+                let far = x + (x - neutral);
+                let mut grid = vec![neutral, x, far];
+                grid.sort_by(f64::total_cmp);
+                grid.dedup_by(|a, b| (*a - *b).abs() < 1e-12);
+                picked.push(Family {
+                    mechanism: f.mechanism,
+                    variant: f.variant,
+                    parameter: f.parameter,
+                    grid,
+                    make: f.make,
+                });
+            }
+            if picked.len() == 2 {
+                break;
+            }
+        }
+        let mut dem_cache = HashMap::new();
+        let mut dem = |a: f64, e: &Extensions| dem_sq(s, a, e);
+        let mut sim = cached(&mut dem_cache, &mut dem);
+        let mut d = diagnose_table(&rows, &picked, DEM_RUNS as usize, "dem", &mut sim, &mut say)?;
+        d.fidelity = "dem (candidates screened with the surrogate)".into();
+        d
+    } else {
+        screen.clone()
+    };
+    pb.finish_and_clear();
+    let json = serde_json::json!({
+        "verdict": d.verdict,
+        "discrepancies": [d.discrepancy],
+        "table": d,
+        "screening": (fidelity == "dem").then_some(&screen),
+        "extension": (matches!(d.verdict, Verdict::CauseFound | Verdict::Ambiguous)).then_some("extension.toml"),
+        "wall_time_s": t0.elapsed().as_secs_f64(),
+    });
+    if let (true, Some(c)) = (matches!(d.verdict, Verdict::CauseFound | Verdict::Ambiguous), d.candidates.first()) {
+        let f = fams.iter().find(|f| f.variant == c.variant).expect("a candidate comes from a family");
+        write_atomic(&out.join("extension.toml"), (f.make)(c.parameter.1).to_toml().as_bytes())?;
+    }
+    write_json(&out.join("diagnosis.json"), &json)?;
+    let chart = sq_chart(&d);
+    write_svg(&chart, &out.join("sq_vs_angle.svg"))?;
+    write_png(&chart, &out.join("sq_vs_angle.png"))?;
+    write_atomic(&out.join("report.md"), table_report(&d, &table.display().to_string()).as_bytes())?;
+    println!(
+        "verdict: {} — baseline RMSE {:.1} points{}",
+        serde_json::to_value(d.verdict)?.as_str().unwrap_or("?"),
+        100.0 * d.baseline_rmse,
+        d.candidates.first().map_or(String::new(), |c| format!(
+            ", best {} ({} = {:.3}) leave-one-angle-out RMSE {:.1} points",
+            c.mechanism,
+            c.parameter.0,
+            c.parameter.1,
+            100.0 * c.loao_rmse
+        ))
+    );
+    println!("written to {} ({:.0} s)", out.display(), t0.elapsed().as_secs_f64());
+    Ok(())
+}
+
+/// The family's parameter value that leaves the baseline unchanged.
+fn neutral_value(f: &Family, _first: f64) -> f64 {
+    match f.parameter {
+        "acceleration_g" | "height_loss_m" | "bent_fraction" => 0.0,
+        "length_m" => f.grid[0] + 0.015,
+        _ => 1.0,
+    }
+}
+
+fn sq_chart(d: &TableDiagnosis) -> Chart {
+    let mut c = Chart::new("Sq against the chain angle", "chain angle (°)", "Sq (%)");
+    let pts = |f: &dyn Fn(usize) -> f64| {
+        d.rows.iter().enumerate().map(|(i, r)| (r.angle_deg, 100.0 * f(i))).collect::<Vec<_>>()
+    };
+    c.series.push(Series::new(
+        format!("{} (measured)", d.source),
+        SeriesKind::LinePoints,
+        pts(&|i| d.rows[i].sq_measured),
+    ));
+    c.series.push(Series::new("baseline twin", SeriesKind::LinePoints, pts(&|i| d.rows[i].sq_baseline)));
+    if let Some(b) = d.candidates.first() {
+        c.series.push(Series::new(format!("{} fitted", b.mechanism), SeriesKind::LinePoints, pts(&|i| b.sq[i])));
+        c.series.push(Series::new(
+            format!("{} leave-one-angle-out", b.mechanism),
+            SeriesKind::Points,
+            pts(&|i| b.sq_left_out[i]),
+        ));
+    }
+    if d.rows.iter().all(|r| r.sq_other.is_some()) {
+        let name = d.other_source.clone().unwrap_or_default();
+        c.series.push(Series::new(name, SeriesKind::LinePoints, pts(&|i| d.rows[i].sq_other.unwrap_or(f64::NAN))));
+    }
+    c
+}
+
+fn table_report(d: &TableDiagnosis, name: &str) -> String {
+    let mut s = String::new();
+    let v = serde_json::to_value(d.verdict).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default();
+    let _ =
+        writeln!(s, "# Diagnosis of the condition table `{name}`\n\n**Verdict: `{v}`** (fidelity: {})\n", d.fidelity);
+    let _ = writeln!(
+        s,
+        "Sq only. Each measured Sq of `{}` is treated as a binomial rate over an assumed number of bars: what the \
+         simulation counts at that angle per run times the table's repeats (an assumption: the paper does not give \
+         its bar counts). {} runs per angle and evaluation.\n",
+        d.source, d.runs
+    );
+    let _ = writeln!(
+        s,
+        "| angle | measured Sq | bars assumed | baseline Sq | baseline error | {} error |\n|---|---|---|---|---|---|",
+        d.other_source.as_deref().unwrap_or("other")
+    );
+    for r in &d.rows {
+        let _ = writeln!(
+            s,
+            "| {:.0}° | {:.1} % | {:.0} | {:.1} % | {:+.1} | {} |",
+            r.angle_deg,
+            100.0 * r.sq_measured,
+            r.bars_assumed,
+            100.0 * r.sq_baseline,
+            100.0 * (r.sq_baseline - r.sq_measured),
+            r.sq_other.map_or("–".into(), |o| format!("{:+.1}", 100.0 * (o - r.sq_measured)))
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\nRMSE: baseline {:.1} points{}. `conditions` test: X² = {:.1}, df {}, p = {:.2e}.\n",
+        100.0 * d.baseline_rmse,
+        d.other_rmse.map_or(String::new(), |o| format!(
+            ", {} {:.1} points",
+            d.other_source.as_deref().unwrap_or("other"),
+            100.0 * o
+        )),
+        d.discrepancy.statistic,
+        d.discrepancy.df,
+        d.discrepancy.p_value
+    );
+    let _ = writeln!(
+        s,
+        "## Candidates\n\n| mechanism | variant | parameter | ΔBIC | Sq per angle (%) | leave-one-angle-out Sq (%) | LOAO RMSE |\n|---|---|---|---|---|---|---|"
+    );
+    for c in &d.candidates {
+        let f = |v: &[f64]| v.iter().map(|x| format!("{:.1}", 100.0 * x)).collect::<Vec<_>>().join(" / ");
+        let _ = writeln!(
+            s,
+            "| `{}` | {} | {} = {:.3} | {:.1} | {} | {} | {:.1} |",
+            c.mechanism,
+            c.variant,
+            c.parameter.0,
+            c.parameter.1,
+            c.score,
+            f(&c.sq),
+            f(&c.sq_left_out),
+            100.0 * c.loao_rmse
+        );
+    }
+    if let Some(b) = d.candidates.first() {
+        let _ = writeln!(
+            s,
+            "\nLeave-one-angle-out RMSE: baseline {:.1} points, `{}` {:.1} points ({:+.1}).\n",
+            100.0 * d.baseline_rmse,
+            b.mechanism,
+            100.0 * b.loao_rmse,
+            100.0 * (b.loao_rmse - d.baseline_rmse)
+        );
+        if let Some(second) = d.candidates.iter().find(|c| c.mechanism != b.mechanism) {
+            let _ = writeln!(
+                s,
+                "Runner-up: `{}` ({}) at ΔBIC {:.1} ({:+.1} from the best). {}\n",
+                second.mechanism,
+                second.variant,
+                second.score,
+                second.score - b.score,
+                if d.verdict == Verdict::Ambiguous {
+                    format!(
+                        "Within 2: ambiguous. What would separate them: {}.",
+                        canetwin_diagnose::report::separating_data(b.mechanism, second.mechanism)
+                    )
+                } else {
+                    String::new()
+                }
+            );
+        }
+    }
+    let _ = writeln!(s, "![Sq against the angle](sq_vs_angle.svg)");
+    s
+}

@@ -1,0 +1,130 @@
+//! `canetwin diagnose` end to end: a simulated trial in, diagnosis.json with the spec's keys, report.md and the
+//! plots out; bad trial folders and flags give a clear error and a non-zero exit.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_canetwin"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("canetwin-diagnose-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn twin_trial(dir: &Path, extra: &[&str]) {
+    let duration = if extra.contains(&"--duration") { &[][..] } else { &["--duration", "90"][..] };
+    let o = bin()
+        .args(["twin", "--fidelity", "surrogate", "--feed-level", "150", "--quiet", "--trial-out"])
+        .arg(dir)
+        .args(duration)
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+fn diagnose(trial: &Path, out: &Path) -> std::process::Output {
+    bin().args(["diagnose", "--quiet", "--trial"]).arg(trial).arg("--out").arg(out).output().unwrap()
+}
+
+#[test]
+fn a_twin_trial_with_a_missing_magnet_is_diagnosed_and_the_overlay_round_trips() {
+    let d = tmp("magnet");
+    let overlay = d.join("hidden.toml");
+    std::fs::write(&overlay, "[hall_missing_magnet]\nmagnet_index = 3\n").unwrap();
+    twin_trial(&d.join("trial"), &["--overlay", overlay.to_str().unwrap()]);
+    let out = d.join("diag");
+    let o = diagnose(&d.join("trial"), &out);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("diagnosis.json")).unwrap()).unwrap();
+    for k in ["verdict", "discrepancies", "cause", "candidates", "extension", "gain"] {
+        assert!(j.get(k).is_some(), "diagnosis.json lacks `{k}`");
+    }
+    assert_eq!(j["verdict"], "cause_found", "{j:#}");
+    assert_eq!(j["cause"]["mechanism"], "hall_missing_magnet");
+    assert_eq!(j["cause"]["parameters"]["magnet_index"], 3.0);
+    let dims: Vec<&str> =
+        j["discrepancies"].as_array().unwrap().iter().map(|d| d["dimension"].as_str().unwrap()).collect();
+    for dim in ["totals", "bar_index", "time", "sprocket_phase", "hall_intervals", "drive_spectrum", "speed_vs_load"] {
+        assert!(dims.contains(&dim), "no `{dim}` test: {dims:?}");
+    }
+    for g in ["metric", "baseline", "extended", "sq_abs_error_baseline", "sq_abs_error_extended"] {
+        assert!(j["gain"].get(g).is_some(), "gain lacks `{g}`");
+    }
+    assert!(std::fs::read_to_string(out.join("report.md")).unwrap().contains("hall_missing_magnet"));
+    assert!(out.join("hall_intervals.svg").exists() && out.join("bar_index.svg").exists());
+    // The written overlay is accepted by the twin.
+    let ext = out.join("extension.toml");
+    assert!(std::fs::read_to_string(&ext).unwrap().contains("[hall_missing_magnet]"));
+    twin_trial(&d.join("again"), &["--overlay", ext.to_str().unwrap(), "--duration", "10"]);
+}
+
+#[test]
+fn bad_trial_folders_and_flags_fail_cleanly() {
+    let d = tmp("bad");
+    // No folder.
+    let o = diagnose(&d.join("missing"), &d.join("o1"));
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("trial.toml"), "{}", String::from_utf8_lossy(&o.stderr));
+    // A good trial, then broken copies of it.
+    let good = d.join("good");
+    twin_trial(&good, &["--duration", "30"]);
+    let copy = |name: &str| {
+        let c = d.join(name);
+        std::fs::create_dir_all(&c).unwrap();
+        for f in std::fs::read_dir(&good).unwrap() {
+            let f = f.unwrap();
+            std::fs::copy(f.path(), c.join(f.file_name())).unwrap();
+        }
+        c
+    };
+    let cases: Vec<(PathBuf, &str)> = vec![
+        {
+            let c = copy("nofills");
+            std::fs::remove_file(c.join("fills.csv")).unwrap();
+            (c, "fills.csv")
+        },
+        {
+            let c = copy("badrow");
+            let t = std::fs::read_to_string(c.join("fills.csv")).unwrap();
+            let mut lines: Vec<String> = t.lines().map(String::from).collect();
+            lines[3] = lines[3].replacen(',', ",x", 1);
+            std::fs::write(c.join("fills.csv"), lines.join("\n")).unwrap();
+            (c, "fills.csv")
+        },
+        {
+            let c = copy("unknownkey");
+            let t = std::fs::read_to_string(c.join("trial.toml")).unwrap();
+            std::fs::write(c.join("trial.toml"), t.replace("[device]", "[device]\nchain_angel_deg = 117.0")).unwrap();
+            (c, "chain_angel_deg")
+        },
+        {
+            let c = copy("units");
+            let t = std::fs::read_to_string(c.join("drive.csv")).unwrap();
+            std::fs::write(c.join("drive.csv"), t.replacen("pressure_pa", "pressure_bar", 1)).unwrap();
+            (c, "pressure_bar")
+        },
+    ];
+    for (dir, needle) in cases {
+        let o = diagnose(&dir, &d.join("out"));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{} passed", dir.display());
+        assert!(err.contains(needle), "{}: {err}", dir.display());
+        assert!(!err.contains("panicked"), "{err}");
+    }
+    let o = bin().args(["diagnose", "--out"]).arg(d.join("o")).output().unwrap();
+    assert!(!o.status.success(), "neither --trial nor --table");
+    let o = bin()
+        .args(["diagnose", "--trial"])
+        .arg(&good)
+        .args(["--runs", "0", "--out"])
+        .arg(d.join("o"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--runs"));
+}

@@ -1,0 +1,472 @@
+//! The catalogue's candidates fitted to a view of the data, and the log-likelihood of a view under any set
+//! of extensions, summed over the fill, Hall and drive parts the data has.
+
+use crate::data::{Bar, Observed};
+use crate::fill::{FillContext, log_likelihood};
+use crate::signals::{HallStats, Spectrum, hall_log_likelihood, hall_stats, leakage_estimate};
+use crate::sim::Reference;
+use canetwin_meter::extensions::{
+    BilletShape, BoxVibration, ChainVibration, DefectiveRakeBar, Extensions, G, HallDoublePulse, HallMissingMagnet,
+    MaterialParameters, MotorLeakage,
+};
+use std::collections::BTreeMap;
+
+/// Builds the material extension of one variant from its factor.
+type MaterialVariant = fn(f64) -> MaterialParameters;
+
+/// Frequency reported for a box vibration, whose amplitude and frequency the trial data cannot separate
+/// (only the peak acceleration A (2πf)² acts on the fill in the model, and the box does not load the drive)
+/// (Hz).
+pub const BOX_NOMINAL_HZ: f64 = 20.0;
+
+/// The data of one part of a trial (all of it, or a half for held-out checks).
+#[derive(Clone, Debug)]
+pub struct View {
+    /// Counted bars.
+    pub bars: Vec<Bar>,
+    /// Hall intervals.
+    pub hall: HallStats,
+    /// Pressure spectrum.
+    pub spectrum: Option<Spectrum>,
+    /// Effective leakage (m³/(s·Pa)), its standard error, blocks.
+    pub leakage: Option<(f64, f64, usize)>,
+    /// Mean wheel speed (rpm).
+    pub rpm: f64,
+}
+
+impl View {
+    /// The view of `obs` between `from_s` and `to_s` (s).
+    pub fn of(obs: &Observed, from_s: f64, to_s: f64, hydraulics: (f64, f64, f64)) -> Self {
+        let mut o = obs.clone();
+        o.bars.retain(|b| b.t_s >= from_s && b.t_s < to_s);
+        o.hall_s.retain(|&t| t >= from_s && t < to_s);
+        if let Some(d) = &mut o.drive {
+            let keep: Vec<bool> = d.t_s.iter().map(|&t| t >= from_s && t < to_s).collect();
+            let pick = |v: &[f64]| v.iter().zip(&keep).filter(|(_, k)| **k).map(|(x, _)| *x).collect::<Vec<_>>();
+            d.pressure_pa = pick(&d.pressure_pa);
+            d.valve = pick(&d.valve);
+            d.rpm = pick(&d.rpm);
+            d.t_s = pick(&d.t_s);
+        }
+        let spectrum = o.drive.as_ref().map(|d| Spectrum::welch(&d.pressure_pa, d.dt_s)).filter(|s| s.segments > 0);
+        let leakage = o.drive.as_ref().map(|d| leakage_estimate(d, hydraulics.0, hydraulics.1)).filter(|l| l.2 >= 3);
+        Self { hall: hall_stats(&o), spectrum, leakage, rpm: o.mean_rpm(), bars: o.bars }
+    }
+
+    /// Observations the likelihood counts (bars, Hall intervals, drive blocks), for BIC's ln n.
+    pub fn observations(&self) -> usize {
+        self.bars.len() + self.hall.intervals + self.leakage.map_or(0, |l| l.2)
+    }
+}
+
+/// A fitted candidate.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Candidate {
+    /// Catalogue name.
+    pub mechanism: &'static str,
+    /// Which form of it (e.g. `chordal_action`, `rig_vibration`, `billet_billet_friction`).
+    pub variant: &'static str,
+    /// The extension as fitted.
+    pub ext: Extensions,
+    /// Fitted parameters by name.
+    pub parameters: BTreeMap<String, f64>,
+    /// Their standard errors, where the likelihood's curvature gives one.
+    pub uncertainty: BTreeMap<String, f64>,
+    /// Free parameters k.
+    pub k: usize,
+    /// Log-likelihood gain over the baseline.
+    pub delta_ll: f64,
+    /// ΔBIC = −2 ΔLL + k ln n (negative is better).
+    pub score: f64,
+    /// A fitted spectral line: (frequency (Hz), its log-ratio above the reference's).
+    pub line: Option<(f64, f64)>,
+}
+
+/// Everything a likelihood needs besides the data.
+pub struct Model<'a> {
+    /// The count model.
+    pub fill: FillContext<'a>,
+    /// The baseline's drive and sensor statistics.
+    pub reference: &'a Reference,
+    /// Magnets on the Hall wheel.
+    pub magnets: u32,
+    /// Sprocket teeth.
+    pub teeth: u32,
+    /// Baseline leakage coefficient (m³/(s·Pa)).
+    pub base_leakage: f64,
+    /// Rake bars on the chain.
+    pub rake_bars: u32,
+    /// The baseline's bar height (m).
+    pub bar_height_m: f64,
+    /// The baseline's billet length (m).
+    pub billet_length_m: f64,
+}
+
+/// The log-likelihood parts of a view under extensions `ext` with an optional spectral line.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Parts {
+    /// Counts.
+    pub fill: f64,
+    /// Hall interval classes.
+    pub hall: f64,
+    /// Pressure spectrum (relative to the baseline's expectation).
+    pub spectrum: f64,
+    /// Effective leakage.
+    pub leakage: f64,
+}
+
+impl Parts {
+    /// Their sum.
+    pub fn total(&self) -> f64 {
+        self.fill + self.hall + self.spectrum + self.leakage
+    }
+}
+
+impl Model<'_> {
+    /// Log-likelihood parts of `view` under `ext` (and the spectral `line` it predicts: (Hz, power ratio)).
+    pub fn parts(&self, view: &View, ext: &Extensions, line: Option<(f64, f64)>) -> Parts {
+        let probs = self.fill.all_probabilities(&view.bars, ext);
+        let fill = log_likelihood(&view.bars, &probs);
+        let r = self.reference;
+        let long =
+            if ext.hall_missing_magnet.is_some() { 1.0 / f64::from(self.magnets.max(2) - 1) } else { r.long_rate };
+        let short = match &ext.hall_double_pulse {
+            Some(d) => (d.probability / (1.0 + d.probability)).max(r.short_rate),
+            None => r.short_rate,
+        };
+        let hall = if view.hall.intervals > 0 { hall_log_likelihood(&view.hall, long, short) } else { 0.0 };
+        // The spectrum: the line's bin on the log scale, Gaussian, relative to the baseline's expectation.
+        let spectrum = match (&view.spectrum, line) {
+            (Some(s), Some((f, extra_ln))) => s.bin_of(f).map_or(0.0, |j| {
+                let (z0, z1) = (r.spectral_z(s, j, 0.0), r.spectral_z(s, j, extra_ln));
+                0.5 * (z0 * z0 - z1 * z1)
+            }),
+            _ => 0.0,
+        };
+        let leakage = match (view.leakage, r.leakage) {
+            (Some((c, se, _)), Some((c0, sd0))) => {
+                let predicted =
+                    c0 + ext.motor_leakage.as_ref().map_or(0.0, |l| l.leakage_m3_per_s_pa - self.base_leakage);
+                let var = se * se + sd0 * sd0 + 1e-40;
+                -0.5 * (c - predicted).powi(2) / var
+            }
+            _ => 0.0,
+        };
+        Parts { fill, hall, spectrum, leakage }
+    }
+
+    fn fill_ll(&self, bars: &[Bar], ext: &Extensions) -> f64 {
+        log_likelihood(bars, &self.fill.all_probabilities(bars, ext))
+    }
+}
+
+/// Maximises `f` over [lo, hi]: a grid of 25 points, then golden-section search around the best. Returns
+/// (argmax, max, standard error from the curvature (NaN when flat)).
+pub fn maximise(f: impl Fn(f64) -> f64, lo: f64, hi: f64) -> (f64, f64, f64) {
+    let n = 25;
+    let xs: Vec<f64> = (0..n).map(|i| lo + (hi - lo) * i as f64 / (n - 1) as f64).collect();
+    let ys: Vec<f64> = xs.iter().map(|&x| f(x)).collect();
+    let best = (0..n).max_by(|&a, &b| ys[a].total_cmp(&ys[b])).unwrap_or(0);
+    let (mut a, mut b) = (xs[best.saturating_sub(1)], xs[(best + 1).min(n - 1)]);
+    let g = 0.618_033_988_749_895;
+    let (mut c, mut d) = (b - g * (b - a), a + g * (b - a));
+    let (mut fc, mut fd) = (f(c), f(d));
+    for _ in 0..40 {
+        if fc > fd {
+            b = d;
+            d = c;
+            fd = fc;
+            c = b - g * (b - a);
+            fc = f(c);
+        } else {
+            a = c;
+            c = d;
+            fc = fd;
+            d = a + g * (b - a);
+            fd = f(d);
+        }
+    }
+    let (x, y) = if fc > fd { (c, fc) } else { (d, fd) };
+    let (x, y) = if ys[best] > y { (xs[best], ys[best]) } else { (x, y) };
+    let h = ((hi - lo) * 1e-3).max(1e-12);
+    let curv = (f(x + h) - 2.0 * y + f(x - h)) / (h * h);
+    let se = if curv < 0.0 { (-1.0 / curv).sqrt() } else { f64::NAN };
+    (x, y, se)
+}
+
+fn cand(
+    mechanism: &'static str,
+    variant: &'static str,
+    ext: Extensions,
+    params: &[(&str, f64, f64)],
+    k: usize,
+    delta_ll: f64,
+    line: Option<(f64, f64)>,
+) -> Candidate {
+    Candidate {
+        mechanism,
+        variant,
+        ext,
+        parameters: params.iter().map(|(n, v, _)| (n.to_string(), *v)).collect(),
+        uncertainty: params.iter().filter(|(_, _, u)| u.is_finite()).map(|(n, _, u)| (n.to_string(), *u)).collect(),
+        k,
+        delta_ll,
+        score: 0.0,
+        line,
+    }
+}
+
+/// Every catalogue candidate the data and the surrogate's calibration allow, fitted to `view`, each with its
+/// best variant; scores use ln n of `view`.
+pub fn fit_all(model: &Model<'_>, view: &View) -> Vec<Candidate> {
+    let base_ext = Extensions::default();
+    let base_fill = model.fill_ll(&view.bars, &base_ext);
+    let effects = &model.fill.model.extensions;
+    let bars = &view.bars;
+    let mut out: Vec<Candidate> = Vec::new();
+    let fill_gain = |e: &Extensions| model.fill_ll(bars, e) - base_fill;
+
+    // chain_vibration: chordal action (a switch, line at the tooth frequency) or rig vibration (a line
+    // searched in the band, the fill's acceleration fitted).
+    if effects.chain_vibration.is_some() && !bars.is_empty() {
+        let tooth_hz = f64::from(model.teeth) * view.rpm / 60.0;
+        let ext = Extensions {
+            chain_vibration: Some(ChainVibration { chordal_action: true, ..Default::default() }),
+            ..Default::default()
+        };
+        let (line, gain) = line_at(view, model.reference, tooth_hz);
+        out.push(cand(
+            "chain_vibration",
+            "chordal_action",
+            ext,
+            &[("chordal_action", 1.0, f64::NAN)],
+            1,
+            fill_gain(&Extensions {
+                chain_vibration: Some(ChainVibration { chordal_action: true, ..Default::default() }),
+                ..Default::default()
+            }) + gain,
+            line,
+        ));
+        let (f_hz, line, gain) = best_line(view, model.reference, tooth_hz);
+        let f_hz = f_hz.unwrap_or(BOX_NOMINAL_HZ);
+        let mk = |g: f64| Extensions {
+            chain_vibration: Some(ChainVibration {
+                chordal_action: false,
+                amplitude_m: g * G / (std::f64::consts::TAU * f_hz).powi(2),
+                frequency_hz: f_hz,
+            }),
+            ..Default::default()
+        };
+        let (g, ll, se) = maximise(|g| model.fill_ll(bars, &mk(g)), 0.0, 8.0);
+        let amp = g * G / (std::f64::consts::TAU * f_hz).powi(2);
+        let amp_se = se * G / (std::f64::consts::TAU * f_hz).powi(2);
+        out.push(cand(
+            "chain_vibration",
+            "rig_vibration",
+            mk(g),
+            &[("amplitude_m", amp, amp_se), ("frequency_hz", f_hz, f64::NAN), ("acceleration_g", g, se)],
+            2,
+            ll - base_fill + gain,
+            line,
+        ));
+    }
+    if effects.box_vibration.is_some() && !bars.is_empty() {
+        let mk = |g: f64| Extensions {
+            box_vibration: Some(BoxVibration {
+                amplitude_m: g * G / (std::f64::consts::TAU * BOX_NOMINAL_HZ).powi(2),
+                frequency_hz: BOX_NOMINAL_HZ,
+            }),
+            ..Default::default()
+        };
+        let (g, ll, se) = maximise(|g| model.fill_ll(bars, &mk(g)), 0.0, 8.0);
+        let w2 = (std::f64::consts::TAU * BOX_NOMINAL_HZ).powi(2);
+        out.push(cand(
+            "box_vibration",
+            "base_excitation",
+            mk(g),
+            &[
+                ("acceleration_g", g, se),
+                ("amplitude_m", g * G / w2, se * G / w2),
+                ("frequency_hz", BOX_NOMINAL_HZ, f64::NAN),
+            ],
+            1,
+            ll - base_fill,
+            None,
+        ));
+    }
+    if effects.defective_rake_bar.is_some() && !bars.is_empty() {
+        let hmax = model.bar_height_m * 0.95;
+        let mut best: Option<(u32, f64, f64, f64)> = None;
+        for b in 0..model.rake_bars {
+            let mk = |h: f64| Extensions {
+                defective_rake_bar: Some(DefectiveRakeBar { bar_index: b, height_loss_m: h }),
+                ..Default::default()
+            };
+            let (h, ll, se) = maximise(|h| model.fill_ll(bars, &mk(h)), 0.0, hmax);
+            if best.is_none_or(|x| ll > x.2) {
+                best = Some((b, h, ll, se));
+            }
+        }
+        if let Some((b, h, ll, se)) = best {
+            let ext = Extensions {
+                defective_rake_bar: Some(DefectiveRakeBar { bar_index: b, height_loss_m: h }),
+                ..Default::default()
+            };
+            out.push(cand(
+                "defective_rake_bar",
+                "shallow_pocket",
+                ext,
+                &[("bar_index", b as f64, f64::NAN), ("height_loss_m", h, se)],
+                2,
+                ll - base_fill,
+                None,
+            ));
+        }
+    }
+    if view.hall.intervals > 0 {
+        let r = model.reference;
+        let base_hall = hall_log_likelihood(&view.hall, r.long_rate, r.short_rate);
+        // hall_missing_magnet: the magnet under the sensor in the middle of most long intervals.
+        let mut votes = vec![0usize; model.magnets.max(1) as usize];
+        let nv = votes.len();
+        for &k in &view.hall.long_magnets {
+            votes[k as usize % nv] += 1;
+        }
+        let k = (0..votes.len()).max_by_key(|&i| votes[i]).unwrap_or(0) as u32;
+        let ext = Extensions { hall_missing_magnet: Some(HallMissingMagnet { magnet_index: k }), ..Default::default() };
+        let ll = hall_log_likelihood(&view.hall, 1.0 / f64::from(model.magnets.max(2) - 1), r.short_rate);
+        out.push(cand(
+            "hall_missing_magnet",
+            "sensor_fault",
+            ext,
+            &[("magnet_index", f64::from(k), f64::NAN)],
+            1,
+            ll - base_hall,
+            None,
+        ));
+        // hall_double_pulse: spurious edges per real edge p = λ/(1 − λ) from the short intervals' share λ.
+        let lam = (view.hall.short as f64 / view.hall.intervals as f64).max(r.short_rate);
+        let p = lam / (1.0 - lam);
+        let se = (lam * (1.0 - lam) / view.hall.intervals as f64).sqrt() / (1.0 - lam).powi(2);
+        let ext = Extensions { hall_double_pulse: Some(HallDoublePulse { probability: p }), ..Default::default() };
+        let ll = hall_log_likelihood(&view.hall, r.long_rate, lam);
+        out.push(cand("hall_double_pulse", "sensor_fault", ext, &[("probability", p, se)], 1, ll - base_hall, None));
+    }
+    if let (Some((c, se, _)), Some((c0, sd0))) = (view.leakage, model.reference.leakage) {
+        let var = se * se + sd0 * sd0 + 1e-40;
+        let leak = (model.base_leakage + (c - c0)).max(model.base_leakage);
+        let gain = 0.5 * (c - c0).powi(2) / var * f64::from(c > c0);
+        let ext = Extensions { motor_leakage: Some(MotorLeakage { leakage_m3_per_s_pa: leak }), ..Default::default() };
+        out.push(cand("motor_leakage", "worn_motor", ext, &[("leakage_m3_per_s_pa", leak, var.sqrt())], 1, gain, None));
+    }
+    if effects.billet_shape.is_some() && !bars.is_empty() {
+        let l0 = model.billet_length_m;
+        let mk = |l: f64| Extensions {
+            billet_shape: Some(BilletShape { length_m: l, ..Default::default() }),
+            ..Default::default()
+        };
+        let (l, ll_l, se_l) = maximise(|l| model.fill_ll(bars, &mk(l)), (l0 - 0.02).max(0.031), l0 + 0.03);
+        let mkb = |f: f64| Extensions {
+            billet_shape: Some(BilletShape { bent_fraction: f, bend_deg: 15.0, ..Default::default() }),
+            ..Default::default()
+        };
+        let (f, ll_b, se_b) = maximise(|f| model.fill_ll(bars, &mkb(f)), 0.0, 1.0);
+        out.push(if ll_l >= ll_b {
+            cand("billet_shape", "length", mk(l), &[("length_m", l, se_l)], 1, ll_l - base_fill, None)
+        } else {
+            cand(
+                "billet_shape",
+                "bent",
+                mkb(f),
+                &[("bent_fraction", f, se_b), ("bend_deg", 15.0, f64::NAN)],
+                1,
+                ll_b - base_fill,
+                None,
+            )
+        });
+    }
+    if effects.material_parameters.is_some() && !bars.is_empty() {
+        let variants: [(&'static str, MaterialVariant); 3] = [
+            ("billet_billet_friction_factor", |x| MaterialParameters {
+                billet_billet_friction_factor: x,
+                ..Default::default()
+            }),
+            ("billet_steel_friction_factor", |x| MaterialParameters {
+                billet_steel_friction_factor: x,
+                ..Default::default()
+            }),
+            ("rolling_friction_factor", |x| MaterialParameters { rolling_friction_factor: x, ..Default::default() }),
+        ];
+        let mut best: Option<Candidate> = None;
+        for (name, mk) in variants {
+            if !material_has(model, name) {
+                continue;
+            }
+            let e = |lnx: f64| Extensions { material_parameters: Some(mk(lnx.exp())), ..Default::default() };
+            let (lnx, ll, se) = maximise(|lnx| model.fill_ll(bars, &e(lnx)), (0.3f64).ln(), (3.0f64).ln());
+            let c = cand(
+                "material_parameters",
+                name,
+                e(lnx),
+                &[(name, lnx.exp(), se * lnx.exp())],
+                1,
+                ll - base_fill,
+                None,
+            );
+            if best.as_ref().is_none_or(|b| c.delta_ll > b.delta_ll) {
+                best = Some(c);
+            }
+        }
+        out.extend(best);
+    }
+    let ln_n = (view.observations().max(2) as f64).ln();
+    for c in &mut out {
+        c.delta_ll = c.delta_ll.max(0.0);
+        c.score = -2.0 * c.delta_ll + c.k as f64 * ln_n;
+    }
+    out.sort_by(|a, b| a.score.total_cmp(&b.score));
+    out
+}
+
+fn material_has(model: &Model<'_>, name: &str) -> bool {
+    let Some(m) = &model.fill.model.extensions.material_parameters else { return false };
+    let c = match name {
+        "billet_billet_friction_factor" => m.billet_billet_friction,
+        "billet_steel_friction_factor" => m.billet_steel_friction,
+        _ => m.rolling_friction,
+    };
+    c != 0.0
+}
+
+/// The line at `f_hz`: (fitted line (Hz, extra log-ratio), log-likelihood gain ½ z² when above the reference).
+fn line_at(view: &View, reference: &Reference, f_hz: f64) -> (Option<(f64, f64)>, f64) {
+    let Some(s) = &view.spectrum else { return (None, 0.0) };
+    let Some(j) = s.bin_of(f_hz) else { return (None, 0.0) };
+    line_in_bin(s, reference, j)
+}
+
+fn line_in_bin(s: &Spectrum, reference: &Reference, j: usize) -> (Option<(f64, f64)>, f64) {
+    let z = reference.spectral_z(s, j, 0.0);
+    if z <= 0.0 {
+        return (None, 0.0);
+    }
+    let extra = (s.power[j] / s.floor[j]).max(1e-12).ln() - reference.mean_ln_at(s.freqs_hz[j]);
+    (Some((s.freqs_hz[j], extra)), 0.5 * z * z)
+}
+
+/// The strongest line in the band away from the tooth frequency: (Hz, fitted line, gain).
+fn best_line(view: &View, reference: &Reference, tooth_hz: f64) -> (Option<f64>, Option<(f64, f64)>, f64) {
+    let Some(s) = &view.spectrum else { return (None, None, 0.0) };
+    let df = s.freqs_hz.get(1).zip(s.freqs_hz.first()).map_or(0.2, |(a, b)| a - b);
+    let best = (0..s.freqs_hz.len())
+        .filter(|&j| (s.freqs_hz[j] - tooth_hz).abs() > 1.5 * df)
+        .map(|j| (j, reference.spectral_z(s, j, 0.0)))
+        .max_by(|a, b| a.1.total_cmp(&b.1));
+    match best {
+        Some((j, _)) => {
+            let (line, gain) = line_in_bin(s, reference, j);
+            (Some(s.freqs_hz[j]), line, gain)
+        }
+        None => (None, None, 0.0),
+    }
+}

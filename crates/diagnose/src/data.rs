@@ -1,0 +1,217 @@
+//! What a trial folder gives the diagnosis: the counted bars with the inputs the fill model is conditioned
+//! on, the Hall intervals, and the drive samples of steady running.
+
+use canetwin_trial::Trial;
+
+/// One counted bar.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Bar {
+    /// Time it crossed the counting line (s, the trial's clock).
+    pub t_s: f64,
+    /// Which bar (0 … rake_bars − 1).
+    pub bar_index: u32,
+    /// Billets counted.
+    pub count: u32,
+    /// Drive-wheel speed (rpm) when it crossed.
+    pub rpm: f64,
+    /// Billets in the box (the `box_remaining` column, or loaded minus those counted before).
+    pub box_remaining: f64,
+    /// The previous counted bar's count.
+    pub prev: Option<u32>,
+    /// Phase of the drive wheel's revolution when it crossed (0 … 1).
+    pub wheel_phase: f64,
+}
+
+/// Steady-running drive samples.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct DriveSeries {
+    /// Sample interval (s).
+    pub dt_s: f64,
+    /// Times (s).
+    pub t_s: Vec<f64>,
+    /// Line pressure (Pa).
+    pub pressure_pa: Vec<f64>,
+    /// Valve command (0 … 1).
+    pub valve: Vec<f64>,
+    /// Wheel speed (rpm): the true speed where logged, else the estimate.
+    pub rpm: Vec<f64>,
+}
+
+/// The trial reduced to what the diagnosis tests.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Observed {
+    /// Chain angle (degrees).
+    pub angle_deg: f64,
+    /// Rake bars on the chain.
+    pub rake_bars: u32,
+    /// Billets loaded.
+    pub billets: u32,
+    /// Setpoint (rpm), when the trial ran at one.
+    pub setpoint_rpm: Option<f64>,
+    /// When the chain started (s).
+    pub chain_start_s: f64,
+    /// Sprocket teeth z.
+    pub teeth: u32,
+    /// Magnets N on the Hall wheel.
+    pub magnets: u32,
+    /// Chain travel per wheel revolution z·p (m).
+    pub travel_per_rev_m: f64,
+    /// Counted bars in time order.
+    pub bars: Vec<Bar>,
+    /// Hall edges (s).
+    pub hall_s: Vec<f64>,
+    /// Drive samples after the start-up.
+    pub drive: Option<DriveSeries>,
+    /// End of the data (s).
+    pub end_s: f64,
+    /// Revolutions of the drive wheel since the trial's start, against time: (s, revolutions).
+    pub wheel_revs: Vec<(f64, f64)>,
+}
+
+/// Samples of the first seconds after the chain starts are left out of the drive and Hall statistics
+/// (the speed loop's start-up transient) (s).
+pub const SETTLE_S: f64 = 3.0;
+
+impl Observed {
+    /// Reduces a trial read through `canetwin-trial`. `default_teeth`, `default_pitch_m` and
+    /// `default_magnets` stand in for device keys the trial leaves out.
+    pub fn from_trial(trial: &Trial, default_teeth: u32, default_pitch_m: f64, default_magnets: u32) -> Self {
+        let m = &trial.meta;
+        let teeth = m.device.sprocket_teeth.unwrap_or(default_teeth);
+        let pitch = m.device.chain_pitch_m.unwrap_or(default_pitch_m);
+        let travel_per_rev = f64::from(teeth) * pitch;
+        let setpoint = m.run.setpoint_rpm;
+        let start = m.run.chain_start_s;
+        // Wheel speed over time: the drive log's true speed (else estimate, else chain speed), else the
+        // bars' chain speeds, else the setpoint.
+        let mut speed_t: Vec<(f64, f64)> = Vec::new();
+        if let Some(d) = &trial.drive {
+            for r in d {
+                let v = r.true_rpm.or(r.chain_speed_mps.map(|v| v * 60.0 / travel_per_rev)).or(r.estimated_rpm);
+                if let Some(v) = v {
+                    speed_t.push((r.t_s, v));
+                }
+            }
+        }
+        let logged = speed_t.clone();
+        let rpm_of_bar = |f: &canetwin_trial::FillRow| -> f64 {
+            if let Some(v) = f.chain_speed_mps {
+                return v * 60.0 / travel_per_rev;
+            }
+            interpolate(&logged, f.t_s).or(setpoint).unwrap_or(90.0)
+        };
+        if speed_t.is_empty() {
+            speed_t = trial.fills.iter().map(|f| (f.t_s, rpm_of_bar(f))).collect();
+            let first = speed_t.first().map_or(0.0, |s| s.1);
+            speed_t.insert(0, (start, first));
+        }
+        // Revolutions of the wheel since the start, by the trapezoid rule over the speed samples.
+        let mut revs = Vec::with_capacity(speed_t.len());
+        let mut acc = 0.0;
+        for (i, &(t, v)) in speed_t.iter().enumerate() {
+            if i > 0 {
+                let (t0, v0) = speed_t[i - 1];
+                acc += 0.5 * (v + v0) / 60.0 * (t - t0);
+            }
+            revs.push((t, acc));
+        }
+        let loaded = m.device.billets_loaded.unwrap_or(200);
+        let mut taken = 0u64;
+        let mut prev = None;
+        let bars = trial
+            .fills
+            .iter()
+            .map(|f| {
+                let b = Bar {
+                    t_s: f.t_s,
+                    bar_index: f.bar_index,
+                    count: f.count,
+                    rpm: rpm_of_bar(f),
+                    box_remaining: f.box_remaining.map_or((loaded as f64 - taken as f64).max(0.0), f64::from),
+                    prev,
+                    wheel_phase: interpolate(&revs, f.t_s).unwrap_or(0.0).rem_euclid(1.0),
+                };
+                taken += u64::from(f.count);
+                prev = Some(f.count);
+                b
+            })
+            .collect();
+        let hall_s: Vec<f64> = trial.hall.as_ref().map(|h| h.iter().map(|r| r.t_s).collect()).unwrap_or_default();
+        let drive = trial.drive.as_ref().and_then(|d| {
+            let rows: Vec<_> = d
+                .iter()
+                .filter(|r| r.t_s >= start + SETTLE_S)
+                .filter_map(|r| Some((r.t_s, r.pressure_pa?, r.valve_command?, r.true_rpm.or(r.estimated_rpm)?)))
+                .collect();
+            if rows.len() < 64 {
+                return None;
+            }
+            let dt = (rows[rows.len() - 1].0 - rows[0].0) / (rows.len() - 1) as f64;
+            Some(DriveSeries {
+                dt_s: dt,
+                t_s: rows.iter().map(|r| r.0).collect(),
+                pressure_pa: rows.iter().map(|r| r.1).collect(),
+                valve: rows.iter().map(|r| r.2).collect(),
+                rpm: rows.iter().map(|r| r.3).collect(),
+            })
+        });
+        let end_s = trial
+            .fills
+            .last()
+            .map(|f| f.t_s)
+            .into_iter()
+            .chain(hall_s.last().copied())
+            .chain(trial.drive.as_ref().and_then(|d| d.last().map(|r| r.t_s)))
+            .fold(start, f64::max);
+        Self {
+            angle_deg: m.device.chain_angle_deg,
+            rake_bars: m.device.rake_bars_on_chain,
+            billets: loaded,
+            setpoint_rpm: setpoint,
+            chain_start_s: start,
+            teeth,
+            magnets: m.device.hall_magnets.unwrap_or(default_magnets),
+            travel_per_rev_m: travel_per_rev,
+            bars,
+            hall_s,
+            drive,
+            end_s,
+            wheel_revs: revs,
+        }
+    }
+
+    /// Mean wheel speed of the counted bars (rpm).
+    pub fn mean_rpm(&self) -> f64 {
+        if self.bars.is_empty() {
+            return self.setpoint_rpm.unwrap_or(90.0);
+        }
+        self.bars.iter().map(|b| b.rpm).sum::<f64>() / self.bars.len() as f64
+    }
+
+    /// Whether more billets were counted than loaded (the box was refilled).
+    pub fn was_fed(&self) -> bool {
+        self.bars.iter().map(|b| u64::from(b.count)).sum::<u64>() > u64::from(self.billets)
+    }
+
+    /// Median billets in the box over the counted bars.
+    pub fn median_box(&self) -> f64 {
+        let mut v: Vec<f64> = self.bars.iter().map(|b| b.box_remaining).collect();
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(f64::from(self.billets))
+    }
+}
+
+/// Linear interpolation in time-ordered samples; clamped at the ends; None without samples.
+pub fn interpolate(s: &[(f64, f64)], t: f64) -> Option<f64> {
+    let first = s.first()?;
+    if t <= first.0 {
+        return Some(first.1);
+    }
+    let i = s.partition_point(|p| p.0 <= t);
+    if i >= s.len() {
+        return Some(s[s.len() - 1].1);
+    }
+    let (a, b) = (s[i - 1], s[i]);
+    let w = if b.0 > a.0 { (t - a.0) / (b.0 - a.0) } else { 1.0 };
+    Some(a.1 + w * (b.1 - a.1))
+}

@@ -1,0 +1,262 @@
+//! The fill side: each counted bar's count distribution under the baseline or an extension (the calibrated
+//! surrogate, conditioned on the bar's own inputs), the exact log-likelihood of the counts, and the
+//! discrepancy tests along `totals`, `bar_index`, `time` and `sprocket_phase`.
+
+use crate::Discrepancy;
+use crate::data::Bar;
+use canetwin_meter::extensions::Extensions;
+use canetwin_meter::stats::chi_square_sf;
+use canetwin_meter::surrogate::{Baseline, CATEGORIES, FillInputs, Shift, SurrogateFile};
+
+/// Share of bars miscounted by one billet (up or down with equal chance, never below 0) that the
+/// likelihood allows for: counting by eye or by a light curtain is not perfect (`spec/diagnosis.md` asks
+/// the hidden-effect tests to miscount 1 % of bars).
+pub const MISCOUNT: f64 = 0.01;
+
+/// The count model the data are compared with.
+#[derive(Clone, Debug)]
+pub struct FillContext<'a> {
+    /// The calibrated surrogate.
+    pub model: &'a SurrogateFile,
+    /// The baseline device's billets and sprocket.
+    pub baseline: Baseline,
+    /// Chain angle (degrees).
+    pub angle_deg: f64,
+}
+
+impl FillContext<'_> {
+    /// The shift an extension gives `bar`.
+    pub fn shift(&self, ext: &Extensions, bar: &Bar) -> Shift {
+        self.model.extensions.shift(ext, bar.bar_index, self.angle_deg, bar.rpm, &self.baseline)
+    }
+
+    /// P(observed count = k), k = 0 … 4+, for `bar` under `shift`, with the miscount allowance.
+    pub fn probabilities(&self, bar: &Bar, shift: Shift) -> [f64; CATEGORIES] {
+        let x = FillInputs {
+            angle_deg: self.angle_deg,
+            rpm: bar.rpm,
+            box_remaining: bar.box_remaining,
+            prev_count: bar.prev,
+        };
+        let p = self.model.model.probabilities_shifted(&x, shift);
+        let e = MISCOUNT;
+        let mut q = [0.0; CATEGORIES];
+        for k in 0..CATEGORIES {
+            q[k] += (1.0 - e) * p[k];
+            let down = if k == 0 { 0 } else { k - 1 };
+            let up = (k + 1).min(CATEGORIES - 1);
+            q[down] += 0.5 * e * p[k];
+            q[up] += 0.5 * e * p[k];
+        }
+        q
+    }
+
+    /// Probabilities of every bar under the extension `ext` (empty: the baseline), each conditioned on the
+    /// observed previous count: the exact likelihood of the counts as a Markov chain.
+    pub fn all_probabilities(&self, bars: &[Bar], ext: &Extensions) -> Vec<[f64; CATEGORIES]> {
+        bars.iter().map(|b| self.probabilities(b, self.shift(ext, b))).collect()
+    }
+
+    /// Each bar's distribution under `ext` not conditioned on the data's counts: the previous count is
+    /// averaged over the model's own distribution for the previous bar (a forward recursion). This is what the
+    /// discrepancy tests compare with, so that the data's own counts (an injected run of misses, say) cannot
+    /// make the expectation follow them.
+    pub fn marginal_probabilities(&self, bars: &[Bar], ext: &Extensions) -> Vec<[f64; CATEGORIES]> {
+        let mut out = Vec::with_capacity(bars.len());
+        let mut prev: Option<[f64; CATEGORIES]> = None;
+        for b in bars {
+            let shift = self.shift(ext, b);
+            let p = match prev {
+                None => self.probabilities(&Bar { prev: None, ..*b }, shift),
+                Some(pp) => {
+                    let mut acc = [0.0; CATEGORIES];
+                    for (k, w) in pp.iter().enumerate() {
+                        if *w <= 0.0 {
+                            continue;
+                        }
+                        let q = self.probabilities(&Bar { prev: Some(k as u32), ..*b }, shift);
+                        for j in 0..CATEGORIES {
+                            acc[j] += w * q[j];
+                        }
+                    }
+                    acc
+                }
+            };
+            out.push(p);
+            prev = Some(p);
+        }
+        out
+    }
+}
+
+/// Log-likelihood of the counts given each bar's probabilities.
+pub fn log_likelihood(bars: &[Bar], probs: &[[f64; CATEGORIES]]) -> f64 {
+    bars.iter().zip(probs).map(|(b, p)| p[(b.count as usize).min(CATEGORIES - 1)].max(1e-300).ln()).sum()
+}
+
+/// Mean and variance of the (4-capped) count under `p`.
+fn moments(p: &[f64; CATEGORIES]) -> (f64, f64) {
+    let m: f64 = p.iter().enumerate().map(|(k, pk)| k as f64 * pk).sum();
+    let v: f64 = p.iter().enumerate().map(|(k, pk)| (k as f64 - m).powi(2) * pk).sum();
+    (m, v.max(1e-9))
+}
+
+/// Sq, Se, Sm of observed counts, and their expectations under `probs` (fractions).
+pub fn rates(bars: &[Bar], probs: &[[f64; CATEGORIES]]) -> ([f64; 3], [f64; 3]) {
+    let n = bars.len().max(1) as f64;
+    let mut obs = [0.0; 3];
+    let mut exp = [0.0; 3];
+    for (b, p) in bars.iter().zip(probs) {
+        match b.count {
+            1 => obs[0] += 1.0,
+            0 => obs[1] += 1.0,
+            _ => obs[2] += 1.0,
+        }
+        exp[0] += p[1];
+        exp[1] += p[0];
+        exp[2] += 1.0 - p[0] - p[1];
+    }
+    (obs.map(|x| x / n), exp.map(|x| x / n))
+}
+
+/// Pearson's X² of observed category counts against expected ones, categories with an expectation below 5
+/// merged into their neighbour; (statistic, degrees of freedom).
+fn pearson(obs: &[f64], exp: &[f64]) -> (f64, u32) {
+    let mut o = Vec::new();
+    let mut e = Vec::new();
+    let (mut ao, mut ae) = (0.0, 0.0);
+    for (x, y) in obs.iter().zip(exp) {
+        ao += x;
+        ae += y;
+        if ae >= 5.0 {
+            o.push(ao);
+            e.push(ae);
+            ao = 0.0;
+            ae = 0.0;
+        }
+    }
+    if ae > 0.0 {
+        if let (Some(lo), Some(le)) = (o.last_mut(), e.last_mut()) {
+            *lo += ao;
+            *le += ae;
+        } else {
+            o.push(ao);
+            e.push(ae);
+        }
+    }
+    let x2 = o.iter().zip(&e).map(|(o, e)| (o - e).powi(2) / e.max(1e-9)).sum();
+    (x2, (o.len() as u32).saturating_sub(1).max(1))
+}
+
+/// Groups the bars' count sums and compares them with their expectations, after scaling the expectation
+/// so that the totals agree (the `totals` test covers the overall level): Σ_g (S_g − r E_g)² / V_g with
+/// r = ΣS/ΣE, degrees of freedom G − 1.
+fn grouped(
+    bars: &[Bar],
+    probs: &[[f64; CATEGORIES]],
+    group: impl Fn(usize, &Bar) -> usize,
+    groups: usize,
+) -> (f64, u32) {
+    let mut s = vec![0.0; groups];
+    let mut e = vec![0.0; groups];
+    let mut v = vec![0.0; groups];
+    for (i, (b, p)) in bars.iter().zip(probs).enumerate() {
+        let g = group(i, b).min(groups - 1);
+        let (m, var) = moments(p);
+        s[g] += f64::from(b.count.min(4));
+        e[g] += m;
+        v[g] += var;
+    }
+    let r = s.iter().sum::<f64>() / e.iter().sum::<f64>().max(1e-9);
+    let used: Vec<usize> = (0..groups).filter(|&g| v[g] > 0.0 && e[g] > 0.0).collect();
+    let x2: f64 = used.iter().map(|&g| (s[g] - r * e[g]).powi(2) / (r * r * v[g]).max(1e-9)).sum();
+    (x2 / dispersion(bars, probs), (used.len() as u32).saturating_sub(1).max(1))
+}
+
+/// Pearson's dispersion of the counts about the model, floored at 1: Σ (c − μ)² / σ² / n. A count
+/// distribution wider than the model's (a mixture, extra misses) inflates every grouped statistic by this
+/// factor; the grouped tests divide it out (quasi-likelihood), so that they detect a pattern across groups
+/// and leave a wrong overall distribution to the `totals` test.
+pub fn dispersion(bars: &[Bar], probs: &[[f64; CATEGORIES]]) -> f64 {
+    let n = bars.len().max(1) as f64;
+    let s: f64 = bars
+        .iter()
+        .zip(probs)
+        .map(|(b, p)| {
+            let (m, v) = moments(p);
+            (f64::from(b.count.min(4)) - m).powi(2) / v
+        })
+        .sum();
+    (s / n).max(1.0)
+}
+
+/// Number of time bins of the `time` test.
+pub const TIME_BINS: usize = 8;
+
+/// Per-group observed and expected mean counts (for plots and the report): (observed, expected) per group.
+pub fn group_means(
+    bars: &[Bar],
+    probs: &[[f64; CATEGORIES]],
+    group: impl Fn(usize, &Bar) -> usize,
+    groups: usize,
+) -> Vec<(f64, f64)> {
+    let mut acc = vec![(0.0, 0.0, 0usize); groups];
+    for (i, (b, p)) in bars.iter().zip(probs).enumerate() {
+        let g = group(i, b).min(groups - 1);
+        acc[g].0 += f64::from(b.count.min(4));
+        acc[g].1 += moments(p).0;
+        acc[g].2 += 1;
+    }
+    acc.into_iter().map(|(s, e, n)| if n == 0 { (0.0, 0.0) } else { (s / n as f64, e / n as f64) }).collect()
+}
+
+/// The fill dimensions' tests of the counts against `probs`, at significance level `alpha` each.
+pub fn discrepancies(
+    bars: &[Bar],
+    probs: &[[f64; CATEGORIES]],
+    rake_bars: u32,
+    teeth: u32,
+    alpha: f64,
+) -> Vec<Discrepancy> {
+    let n = bars.len();
+    let mut out = Vec::new();
+    if n < 20 {
+        return out;
+    }
+    // totals: the histogram 0, 1, 2, 3, 4+.
+    let mut obs = [0.0; CATEGORIES];
+    let mut exp = [0.0; CATEGORIES];
+    for (b, p) in bars.iter().zip(probs) {
+        obs[(b.count as usize).min(CATEGORIES - 1)] += 1.0;
+        for k in 0..CATEGORIES {
+            exp[k] += p[k];
+        }
+    }
+    let (x2, df) = pearson(&obs, &exp);
+    out.push(Discrepancy::new("totals", x2, df, alpha));
+    // bar_index: count sums per bar on the chain.
+    let (x2, df) = grouped(bars, probs, |_, b| b.bar_index as usize, rake_bars.max(1) as usize);
+    out.push(Discrepancy::new("bar_index", x2, df, alpha));
+    // time: count sums in equal-count bins along the trial, and a linear trend of the residuals.
+    let (xb, dfb) = grouped(bars, probs, |i, _| i * TIME_BINS / n, TIME_BINS);
+    let t0 = bars[0].t_s;
+    let span = (bars[n - 1].t_s - t0).max(1e-9);
+    let tau: Vec<f64> = bars.iter().map(|b| (b.t_s - t0) / span).collect();
+    let tm = tau.iter().sum::<f64>() / n as f64;
+    let (mut num, mut den) = (0.0, 0.0);
+    for ((b, p), t) in bars.iter().zip(probs).zip(&tau) {
+        let (m, v) = moments(p);
+        num += (f64::from(b.count.min(4)) - m) * (t - tm);
+        den += v * (t - tm).powi(2);
+    }
+    let z2 = num * num / den.max(1e-12) / dispersion(bars, probs);
+    let (p_bins, p_trend) = (chi_square_sf(xb, dfb), chi_square_sf(z2, 1));
+    let p_time = (2.0 * p_bins.min(p_trend)).min(1.0);
+    let (stat, df) = if p_trend <= p_bins { (z2, 1) } else { (xb, dfb) };
+    out.push(Discrepancy { p_value: p_time, significant: p_time < alpha, ..Discrepancy::new("time", stat, df, alpha) });
+    // sprocket_phase: count sums against the drive wheel's phase, one bin per tooth.
+    let z = teeth.max(2) as usize;
+    let (x2, df) = grouped(bars, probs, |_, b| ((b.wheel_phase * z as f64) as usize).min(z - 1), z);
+    out.push(Discrepancy::new("sprocket_phase", x2, df, alpha));
+    out
+}

@@ -1,0 +1,386 @@
+//! # canetwin-diagnose
+//!
+//! Given measured data (a trial folder, `spec/trial-format.md`), what the twin gets wrong, why, the model
+//! extension that fixes it and how much better the extended model predicts data it was not fitted to
+//! (`spec/diagnosis.md`).
+//!
+//! 1. **Discrepancies.** The baseline twin is run at the trial's conditions (angle, billets, setpoint, chain
+//!    start; a feed when the trial counted more billets than it loaded) with the surrogate fill model, the
+//!    drive, the Hall sensor and the built-in controller, several seeds, so that the simulation's own spread
+//!    is known. Each counted bar's count distribution is the surrogate's, conditioned on that bar's own inputs
+//!    (speed, billets in the box, the previous count), so the fill tests are exact; the drive and sensor
+//!    tests compare with the baseline runs. Dimensions: `totals`, `bar_index`, `time`, `sprocket_phase`,
+//!    `hall_intervals`, `drive_spectrum`, `speed_vs_load` (and `conditions` for condition tables). Each test's
+//!    level is the family's 5 % split over the dimensions tested (Bonferroni).
+//! 2. **Candidates.** Every catalogue mechanism ([`canetwin_meter::extensions::MECHANISMS`]) is fitted by
+//!    maximum likelihood (the fill-related ones through the effects calibrated from DEM runs with the
+//!    extension on); `score` = ΔBIC = −2 ΔLL + k ln n against the baseline, negative is better.
+//! 3. **Verdict.** `no_significant_discrepancy` when no test is significant; `unexplained_discrepancy` when
+//!    no candidate is strongly supported (ΔBIC < −6), or when the best leaves a significant discrepancy
+//!    (named); `ambiguous` when the runner-up is within ΔBIC 2; else `cause_found`.
+//! 4. **Gain.** The mechanism is fitted on one half of the trial (in time) and scored on the other, both
+//!    ways: the held-out log-likelihood per observation of the baseline and of the extension, and the
+//!    held-out Sq error.
+
+pub mod candidates;
+pub mod data;
+pub mod fill;
+pub mod hidden;
+pub mod report;
+pub mod signals;
+pub mod sim;
+pub mod table;
+
+use crate::candidates::{Candidate, Model, View, fit_all};
+use crate::data::Observed;
+use crate::fill::FillContext;
+use crate::signals::poisson_upper;
+use crate::sim::{Reference, SimSetup, defaults};
+use canetwin_meter::extensions::Extensions;
+use canetwin_meter::stats::{chi_square_sf, gamma_q};
+use canetwin_meter::surrogate::{Baseline, SurrogateFile};
+use canetwin_trial::Trial;
+use serde::Serialize;
+
+/// Family-wise significance level of the discrepancy tests.
+pub const FAMILY_ALPHA: f64 = 0.05;
+/// ΔBIC a cause needs to be named (strong evidence on Kass and Raftery's scale).
+pub const STRONG_BIC: f64 = -6.0;
+/// Runner-up within this ΔBIC of the best: `ambiguous` (`spec/diagnosis.md`).
+pub const AMBIGUOUS_BIC: f64 = 2.0;
+
+/// A diagnosis that could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum DiagnoseError {
+    /// A configuration problem.
+    #[error("{0}")]
+    Config(String),
+    /// The simulation of the trial's conditions failed.
+    #[error("simulating the trial's conditions: {0}")]
+    Simulation(String),
+    /// The data cannot be diagnosed.
+    #[error("{0}")]
+    Data(String),
+}
+
+/// One dimension's test.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Discrepancy {
+    /// Dimension name (`spec/diagnosis.md`).
+    pub dimension: &'static str,
+    /// Test statistic (chi-square scale).
+    pub statistic: f64,
+    /// Its degrees of freedom.
+    pub df: u32,
+    /// p-value.
+    pub p_value: f64,
+    /// Below the per-dimension level.
+    pub significant: bool,
+}
+
+impl Discrepancy {
+    /// A chi-square test result.
+    pub fn new(dimension: &'static str, statistic: f64, df: u32, alpha: f64) -> Self {
+        let p = chi_square_sf(statistic.max(0.0), df.max(1));
+        Self { dimension, statistic, df, p_value: p, significant: p < alpha }
+    }
+
+    fn with_p(dimension: &'static str, statistic: f64, df: u32, p: f64, alpha: f64) -> Self {
+        let p = p.clamp(0.0, 1.0);
+        Self { dimension, statistic, df, p_value: p, significant: p < alpha }
+    }
+}
+
+/// The verdict (`spec/diagnosis.md`'s names).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Verdict {
+    /// One mechanism explains the discrepancies.
+    CauseFound,
+    /// Two mechanisms fit within ΔBIC 2.
+    Ambiguous,
+    /// Nothing significant.
+    NoSignificantDiscrepancy,
+    /// A significant discrepancy no candidate explains.
+    UnexplainedDiscrepancy,
+}
+
+/// Held-out gain of the extension.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Gain {
+    /// Metric name.
+    pub metric: String,
+    /// Baseline's held-out value.
+    pub baseline: f64,
+    /// Extension's held-out value.
+    pub extended: f64,
+    /// Held-out |Sq(data) − Sq(model)| of the baseline.
+    pub sq_abs_error_baseline: f64,
+    /// Same for the extension.
+    pub sq_abs_error_extended: f64,
+}
+
+/// Options of a diagnosis.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Options {
+    /// Baseline runs for the drive and sensor references (default 4).
+    pub runs: usize,
+    /// Their first seed (default 9000).
+    pub seed: u64,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Self { runs: 4, seed: 9000 }
+    }
+}
+
+/// A whole diagnosis.
+#[derive(Clone, Debug)]
+pub struct Diagnosis {
+    /// The verdict.
+    pub verdict: Verdict,
+    /// Every dimension's test against the baseline.
+    pub discrepancies: Vec<Discrepancy>,
+    /// Under the best candidate (the residual check).
+    pub residual: Vec<Discrepancy>,
+    /// Candidates, best first.
+    pub candidates: Vec<Candidate>,
+    /// The named cause (cause_found), or the best (ambiguous).
+    pub cause: Option<Candidate>,
+    /// The runner-up when ambiguous.
+    pub alternative: Option<Candidate>,
+    /// Dimensions left unexplained.
+    pub unexplained: Vec<&'static str>,
+    /// Held-out gain of the cause.
+    pub gain: Option<Gain>,
+    /// The data reduced.
+    pub observed: Observed,
+    /// The baseline's references.
+    pub reference: Reference,
+    /// Fill-related mechanisms the surrogate has no calibrated effect for (not fitted).
+    pub not_calibrated: Vec<&'static str>,
+    /// Per-bar probabilities under the baseline and the cause (for plots).
+    pub probabilities: (Vec<[f64; 5]>, Vec<[f64; 5]>),
+}
+
+/// The model pieces for a setup and surrogate.
+fn model<'a>(setup: &SimSetup, surrogate: &'a SurrogateFile, obs: &Observed, reference: &'a Reference) -> Model<'a> {
+    let m = &setup.meter.config;
+    Model {
+        fill: FillContext { model: surrogate, baseline: Baseline::of(m), angle_deg: obs.angle_deg },
+        reference,
+        magnets: obs.magnets,
+        teeth: obs.teeth,
+        base_leakage: setup.hydraulics().2,
+        rake_bars: obs.rake_bars,
+        bar_height_m: m.chain.bar_height_m,
+        billet_length_m: m.billets.length_m,
+    }
+}
+
+/// The tests of every dimension of `view`: the counts under the extension `fill_ext`, the drive and sensor
+/// data against the model's reference runs.
+fn tests(model: &Model<'_>, obs: &Observed, view: &View, fill_ext: &Extensions) -> Vec<Discrepancy> {
+    let ext = &Extensions::default();
+    // One-step-ahead distributions (conditioned on the observed previous count): their residuals are
+    // martingale differences, uncorrelated under the model even though successive bars are not
+    // independent (runs of empty bars when the bed jams), so the grouped tests keep their level.
+    let probs = model.fill.all_probabilities(&view.bars, fill_ext);
+    let mut dims = fill::discrepancies(&view.bars, &probs, obs.rake_bars, obs.teeth, 1.0);
+    let r = model.reference;
+    if view.hall.intervals > 0 {
+        let n = view.hall.intervals as f64;
+        let long =
+            if ext.hall_missing_magnet.is_some() { 1.0 / f64::from(obs.magnets.max(2) - 1) } else { r.long_rate };
+        let short = match &ext.hall_double_pulse {
+            Some(d) => (d.probability / (1.0 + d.probability)).max(r.short_rate),
+            None => r.short_rate,
+        };
+        let two_sided = |k: usize, mu: f64| {
+            let lower = gamma_q(k as f64 + 1.0, mu.max(1e-12));
+            (2.0 * poisson_upper(k, mu).min(lower)).min(1.0)
+        };
+        let p_long = two_sided(view.hall.long, n * long);
+        let p_short = two_sided(view.hall.short, n * short);
+        let p_jit = if r.jitter > 0.0 && view.hall.jitter > 0.0 {
+            let z =
+                (view.hall.jitter.powi(2) / r.jitter.powi(2)).ln() / (2.0 / n + 2.0 / r.intervals.max(1) as f64).sqrt();
+            chi_square_sf(z * z, 1)
+        } else {
+            1.0
+        };
+        let p = (3.0 * p_long.min(p_short).min(p_jit)).min(1.0);
+        let stat = view.hall.long.max(view.hall.short) as f64;
+        dims.push(Discrepancy::with_p("hall_intervals", stat, 1, p, 1.0));
+    }
+    if let Some(s) = &view.spectrum
+        && r.spectrum.is_some()
+    {
+        let z = (0..s.freqs_hz.len()).map(|j| r.spectral_z(s, j, 0.0)).fold(0.0f64, f64::max);
+        let p = (s.freqs_hz.len() as f64 * 0.5 * chi_square_sf(z * z, 1)).min(1.0);
+        dims.push(Discrepancy::with_p("drive_spectrum", z * z, 1, p, 1.0));
+    }
+    if let (Some((c, se, _)), Some((c0, sd0))) = (view.leakage, r.leakage) {
+        let predicted = c0 + ext.motor_leakage.as_ref().map_or(0.0, |l| l.leakage_m3_per_s_pa - model.base_leakage);
+        let z2 = (c - predicted).powi(2) / (se * se + sd0 * sd0 + 1e-40);
+        dims.push(Discrepancy::new("speed_vs_load", z2, 1, 1.0));
+    }
+    let alpha = FAMILY_ALPHA / dims.len().max(1) as f64;
+    for d in &mut dims {
+        d.significant = d.p_value < alpha;
+    }
+    dims
+}
+
+/// Which log-likelihood part a mechanism's gain is measured in, and its metric name.
+fn gain_part(mechanism: &str) -> (&'static str, &'static str) {
+    match mechanism {
+        "hall_missing_magnet" | "hall_double_pulse" => ("hall", "held_out_log_likelihood_per_interval"),
+        "motor_leakage" => ("leakage", "held_out_log_likelihood_per_block"),
+        _ => ("fill", "held_out_log_likelihood_per_bar"),
+    }
+}
+
+/// Diagnoses a trial with the surrogate (`setup`'s drive, sensor, controller; `surrogate`'s fill model).
+pub fn diagnose_trial(
+    trial: &Trial,
+    setup: &SimSetup,
+    surrogate: &SurrogateFile,
+    opts: &Options,
+) -> Result<Diagnosis, DiagnoseError> {
+    let (pitch, teeth, magnets) = defaults(setup);
+    let obs = Observed::from_trial(trial, teeth, pitch, magnets);
+    if obs.bars.len() < 20 {
+        return Err(DiagnoseError::Data(format!(
+            "{} counted bars are too few to diagnose (at least 20)",
+            obs.bars.len()
+        )));
+    }
+    if !(90.0..=135.0).contains(&obs.angle_deg) {
+        return Err(DiagnoseError::Data(format!(
+            "chain_angle_deg = {} is outside the device's 90–135°",
+            obs.angle_deg
+        )));
+    }
+    let reference = Reference::of_baseline(setup, &obs, opts.runs, opts.seed)?;
+    let model = model(setup, surrogate, &obs, &reference);
+    let hyd = setup.hydraulics();
+    let view = View::of(&obs, f64::NEG_INFINITY, f64::INFINITY, hyd);
+    let base = Extensions::default();
+    let discrepancies = tests(&model, &obs, &view, &base);
+    let candidates = fit_all(&model, &view);
+    let not_calibrated: Vec<&'static str> = {
+        let e = &surrogate.extensions;
+        [
+            ("chain_vibration", e.chain_vibration.is_none()),
+            ("box_vibration", e.box_vibration.is_none()),
+            ("defective_rake_bar", e.defective_rake_bar.is_none()),
+            ("billet_shape", e.billet_shape.is_none()),
+            ("material_parameters", e.material_parameters.is_none()),
+        ]
+        .into_iter()
+        .filter(|x| x.1)
+        .map(|x| x.0)
+        .collect()
+    };
+    let significant: Vec<&'static str> = discrepancies.iter().filter(|d| d.significant).map(|d| d.dimension).collect();
+    let base_probs = model.fill.all_probabilities(&view.bars, &base);
+    let mut d = Diagnosis {
+        verdict: Verdict::NoSignificantDiscrepancy,
+        discrepancies,
+        residual: Vec::new(),
+        candidates: candidates.clone(),
+        cause: None,
+        alternative: None,
+        unexplained: Vec::new(),
+        gain: None,
+        observed: obs.clone(),
+        reference: reference.clone(),
+        not_calibrated,
+        probabilities: (base_probs.clone(), base_probs),
+    };
+    if significant.is_empty() {
+        return Ok(d);
+    }
+    let Some(best) = candidates.first().filter(|c| c.score < STRONG_BIC).cloned() else {
+        d.verdict = Verdict::UnexplainedDiscrepancy;
+        d.unexplained = significant;
+        return Ok(d);
+    };
+    // The residual check: the counts under the fitted extension, the drive and sensor data against runs
+    // of the extended twin itself.
+    let ext_reference = Reference::of_extension(setup, &obs, &best.ext, opts.runs, opts.seed)?;
+    let ext_model = crate::model(setup, surrogate, &obs, &ext_reference);
+    d.residual = tests(&ext_model, &obs, &view, &best.ext);
+    d.probabilities.1 = model.fill.all_probabilities(&view.bars, &best.ext);
+    let left: Vec<&'static str> = d
+        .residual
+        .iter()
+        .filter(|r| r.significant && significant.contains(&r.dimension))
+        .map(|r| r.dimension)
+        .collect();
+    d.gain = Some(held_out_gain(&model, &obs, &best, hyd));
+    d.cause = Some(best.clone());
+    if !left.is_empty() {
+        d.verdict = Verdict::UnexplainedDiscrepancy;
+        d.unexplained = left;
+        return Ok(d);
+    }
+    if let Some(second) = candidates.get(1)
+        && second.score - best.score < AMBIGUOUS_BIC
+    {
+        d.verdict = Verdict::Ambiguous;
+        d.alternative = Some(second.clone());
+        return Ok(d);
+    }
+    d.verdict = Verdict::CauseFound;
+    Ok(d)
+}
+
+/// Fits `best`'s mechanism and variant on each half of the trial and scores it on the other.
+fn held_out_gain(model: &Model<'_>, obs: &Observed, best: &Candidate, hyd: (f64, f64, f64)) -> Gain {
+    let t0 = obs.bars.first().map_or(obs.chain_start_s, |b| b.t_s);
+    let t1 = obs.bars.last().map_or(obs.end_s, |b| b.t_s) + 1e-6;
+    let mid = 0.5 * (t0 + t1);
+    let halves = [View::of(obs, f64::NEG_INFINITY, mid, hyd), View::of(obs, mid, f64::INFINITY, hyd)];
+    let (part, metric) = gain_part(best.mechanism);
+    let pick = |p: &candidates::Parts| match part {
+        "hall" => p.hall,
+        "leakage" => p.leakage,
+        _ => p.fill + p.spectrum,
+    };
+    let count = |v: &View| match part {
+        "hall" => v.hall.intervals,
+        "leakage" => v.leakage.map_or(0, |l| l.2),
+        _ => v.bars.len(),
+    };
+    let (mut lb, mut le, mut n) = (0.0, 0.0, 0usize);
+    let (mut eb, mut ee, mut nb) = (0.0, 0.0, 0usize);
+    for (fit_on, test_on) in [(&halves[0], &halves[1]), (&halves[1], &halves[0])] {
+        let fitted = fit_all(model, fit_on)
+            .into_iter()
+            .find(|c| c.mechanism == best.mechanism && c.variant == best.variant)
+            .unwrap_or_else(|| best.clone());
+        lb += pick(&model.parts(test_on, &Extensions::default(), None));
+        le += pick(&model.parts(test_on, &fitted.ext, fitted.line));
+        n += count(test_on);
+        let pb = model.fill.all_probabilities(&test_on.bars, &Extensions::default());
+        let pe = model.fill.all_probabilities(&test_on.bars, &fitted.ext);
+        let (ob, xb) = fill::rates(&test_on.bars, &pb);
+        let (_, xe) = fill::rates(&test_on.bars, &pe);
+        let w = test_on.bars.len();
+        eb += (ob[0] - xb[0]).abs() * w as f64;
+        ee += (ob[0] - xe[0]).abs() * w as f64;
+        nb += w;
+    }
+    let n = n.max(1) as f64;
+    let nb = nb.max(1) as f64;
+    Gain {
+        metric: metric.into(),
+        baseline: lb / n,
+        extended: le / n,
+        sq_abs_error_baseline: eb / nb,
+        sq_abs_error_extended: ee / nb,
+    }
+}

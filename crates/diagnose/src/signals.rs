@@ -1,0 +1,213 @@
+//! The drive and sensor side: Hall intervals (`hall_intervals`), the pressure spectrum (`drive_spectrum`)
+//! and the flow the motor does not turn into speed against the pressure (`speed_vs_load`).
+
+use crate::data::{DriveSeries, Observed, SETTLE_S, interpolate};
+use canetwin_meter::stats::gamma_q;
+
+/// Interval ratio (to the local median) above which a Hall interval counts as long (a missing edge).
+pub const LONG_RATIO: f64 = 1.5;
+/// Interval ratio below which a Hall interval counts as short (a spurious edge).
+pub const SHORT_RATIO: f64 = 0.6;
+
+/// The Hall intervals of steady running, classified.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct HallStats {
+    /// Intervals.
+    pub intervals: usize,
+    /// Long ones (ratio > [`LONG_RATIO`]).
+    pub long: usize,
+    /// Short ones (ratio < [`SHORT_RATIO`]).
+    pub short: usize,
+    /// Robust standard deviation of the normal intervals' ratio (1.4826 × MAD).
+    pub jitter: f64,
+    /// Magnet under the sensor at the middle of each long interval (by the wheel's angle).
+    pub long_magnets: Vec<u32>,
+    /// Ratios of all intervals (for plots), with their times (s).
+    pub ratios: Vec<(f64, f64)>,
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+}
+
+/// Classifies the intervals between the Hall edges after the start-up: each against the median of the
+/// 2N + 1 intervals around it.
+pub fn hall_stats(obs: &Observed) -> HallStats {
+    let t0 = obs.chain_start_s + SETTLE_S;
+    let edges: Vec<f64> = obs.hall_s.iter().copied().filter(|&t| t >= t0).collect();
+    if edges.len() < 4 * obs.magnets as usize {
+        return HallStats::default();
+    }
+    let d: Vec<f64> = edges.windows(2).map(|w| w[1] - w[0]).collect();
+    let w = obs.magnets.max(1) as usize;
+    let mut out = HallStats { intervals: d.len(), ..HallStats::default() };
+    let mut normal = Vec::new();
+    let mut buf = Vec::with_capacity(2 * w + 1);
+    for i in 0..d.len() {
+        buf.clear();
+        let (lo, hi) = (i.saturating_sub(w), (i + w + 1).min(d.len()));
+        buf.extend_from_slice(&d[lo..hi]);
+        let m = median(&mut buf);
+        let r = d[i] / m.max(1e-12);
+        out.ratios.push((edges[i + 1], r));
+        if r > LONG_RATIO {
+            out.long += 1;
+            let mid = 0.5 * (edges[i] + edges[i + 1]);
+            let revs = interpolate(&obs.wheel_revs, mid).unwrap_or(0.0);
+            let k = (revs.rem_euclid(1.0) * f64::from(obs.magnets)).round() as u32 % obs.magnets.max(1);
+            out.long_magnets.push(k);
+        } else if r < SHORT_RATIO {
+            out.short += 1;
+        } else {
+            normal.push(r);
+        }
+    }
+    let med = median(&mut normal.clone());
+    let mut dev: Vec<f64> = normal.iter().map(|r| (r - med).abs()).collect();
+    out.jitter = 1.4826 * median(&mut dev);
+    out
+}
+
+/// Log-likelihood of the interval classes under rates (long, short) per interval.
+pub fn hall_log_likelihood(s: &HallStats, long_rate: f64, short_rate: f64) -> f64 {
+    let (l, sh) = (long_rate.clamp(1e-9, 0.999), short_rate.clamp(1e-9, 0.999));
+    let normal = (1.0 - l - sh).max(1e-9);
+    s.long as f64 * l.ln() + s.short as f64 * sh.ln() + (s.intervals - s.long - s.short) as f64 * normal.ln()
+}
+
+/// P(X ≥ k) for X Poisson with mean `mu`.
+pub fn poisson_upper(k: usize, mu: f64) -> f64 {
+    if k == 0 {
+        return 1.0;
+    }
+    // P(X ≥ k) = P(k, μ), the regularised lower incomplete gamma function.
+    (1.0 - gamma_q(k as f64, mu.max(1e-12))).clamp(0.0, 1.0)
+}
+
+/// A Welch power spectrum of one drive signal in a frequency band.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Spectrum {
+    /// Bin frequencies (Hz).
+    pub freqs_hz: Vec<f64>,
+    /// Mean periodogram over the segments (signal unit² per bin).
+    pub power: Vec<f64>,
+    /// Local floor: the median of the bins around each (excluding its neighbours).
+    pub floor: Vec<f64>,
+    /// Segments averaged.
+    pub segments: usize,
+}
+
+/// Welch segment length (samples): 5.12 s at the twin's 100-Hz drive log, 0.2-Hz bins.
+pub const SEGMENT: usize = 512;
+/// Band searched for lines (Hz): above the speed loop's own dynamics, up to the vibration range's top.
+pub const BAND_HZ: (f64, f64) = (3.0, 45.0);
+
+impl Spectrum {
+    /// The spectrum of `x` sampled every `dt_s` (s): Hann-windowed segments of [`SEGMENT`] samples with 50 %
+    /// overlap, each detrended (mean removed); bins in [`BAND_HZ`] below 0.45/dt.
+    pub fn welch(x: &[f64], dt_s: f64) -> Self {
+        let n = SEGMENT;
+        if x.len() < n || dt_s <= 0.0 {
+            return Self::default();
+        }
+        let df = 1.0 / (n as f64 * dt_s);
+        let hi = BAND_HZ.1.min(0.45 / dt_s);
+        let bins: Vec<usize> = (1..n / 2).filter(|&k| (BAND_HZ.0..=hi).contains(&(k as f64 * df))).collect();
+        let win: Vec<f64> =
+            (0..n).map(|i| 0.5 - 0.5 * (std::f64::consts::TAU * i as f64 / (n - 1) as f64).cos()).collect();
+        let mut power = vec![0.0; bins.len()];
+        let mut segments = 0;
+        let mut start = 0;
+        let mut seg = vec![0.0; n];
+        while start + n <= x.len() {
+            let s = &x[start..start + n];
+            let mean = s.iter().sum::<f64>() / n as f64;
+            for i in 0..n {
+                seg[i] = (s[i] - mean) * win[i];
+            }
+            for (j, &k) in bins.iter().enumerate() {
+                let w = std::f64::consts::TAU * k as f64 / n as f64;
+                let (mut re, mut im) = (0.0, 0.0);
+                // Goertzel would do; the direct sum is clear and fast enough for ~200 bins.
+                for (i, v) in seg.iter().enumerate() {
+                    let a = w * i as f64;
+                    re += v * a.cos();
+                    im += v * a.sin();
+                }
+                power[j] += re * re + im * im;
+            }
+            segments += 1;
+            start += n / 2;
+        }
+        for p in &mut power {
+            *p /= segments as f64;
+        }
+        let floor = (0..power.len())
+            .map(|j| {
+                let mut v: Vec<f64> = (j.saturating_sub(12)..(j + 13).min(power.len()))
+                    .filter(|&i| i.abs_diff(j) > 2)
+                    .map(|i| power[i])
+                    .collect();
+                median(&mut v).max(1e-300)
+            })
+            .collect();
+        Self { freqs_hz: bins.iter().map(|&k| k as f64 * df).collect(), power, floor, segments }
+    }
+
+    /// Each bin's power over its local floor.
+    pub fn ratios(&self) -> Vec<f64> {
+        self.power.iter().zip(&self.floor).map(|(p, f)| p / f).collect()
+    }
+
+    /// The bin nearest `f_hz`.
+    pub fn bin_of(&self, f_hz: f64) -> Option<usize> {
+        (0..self.freqs_hz.len())
+            .min_by(|&a, &b| (self.freqs_hz[a] - f_hz).abs().total_cmp(&(self.freqs_hz[b] - f_hz).abs()))
+    }
+
+    /// Whittle log-likelihood gain of a free line in bin `j` over the expectation `floor × reference ratio`:
+    /// M (x − 1 − ln x) with x the observed over the expected power (0 when x ≤ 1).
+    pub fn line_gain(&self, j: usize, reference_ratio: f64) -> f64 {
+        let x = self.power[j] / (self.floor[j] * reference_ratio.max(1e-9));
+        if x <= 1.0 { 0.0 } else { self.effective_segments() * (x - 1.0 - x.ln()) }
+    }
+
+    /// Independent segments the average is worth: Hann windows overlapping by half are correlated, which
+    /// costs about 10 % of the segments' degrees of freedom (Welch 1967).
+    pub fn effective_segments(&self) -> f64 {
+        self.segments as f64 / 1.1
+    }
+}
+
+/// The share of the valve's flow the motor does not turn into speed, per pascal: with the valve's flow
+/// u·Q_max and the motor's D_r·ω, the leak (u·Q_max − D_r·ω) = C_eff·p. Estimated in 5-s blocks of steady
+/// running: (C_eff (m³/(s·Pa)), its standard error, blocks).
+pub fn leakage_estimate(d: &DriveSeries, displacement_m3_per_rev: f64, valve_max_flow_m3_s: f64) -> (f64, f64, usize) {
+    let block = (5.0 / d.dt_s.max(1e-6)).round().max(1.0) as usize;
+    let mut est = Vec::new();
+    let n = d.t_s.len();
+    let mut i = 0;
+    while i + block <= n {
+        let (mut q, mut p) = (0.0, 0.0);
+        for k in i..i + block {
+            q += d.valve[k] * valve_max_flow_m3_s - displacement_m3_per_rev * d.rpm[k] / 60.0;
+            p += d.pressure_pa[k];
+        }
+        if p > 0.0 {
+            est.push(q / p);
+        }
+        i += block;
+    }
+    let m = est.len();
+    if m < 3 {
+        return (f64::NAN, f64::INFINITY, m);
+    }
+    let mean = est.iter().sum::<f64>() / m as f64;
+    let var = est.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (m - 1) as f64;
+    (mean, (var / m as f64).sqrt(), m)
+}

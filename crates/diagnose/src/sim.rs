@@ -1,0 +1,212 @@
+//! The twin run at a trial's conditions (the surrogate fidelity, the same drive, Hall sensor and
+//! controller), and the reference statistics of the baseline's own runs: what the drive and sensor data
+//! look like when nothing is wrong, with the spread of the simulation itself.
+
+use crate::DiagnoseError;
+use crate::data::Observed;
+use crate::signals::{HallStats, Spectrum, hall_stats, leakage_estimate};
+use canetwin_meter::config::{FeedMode, Loaded, SeedFillingConfig};
+use canetwin_meter::extensions::Extensions;
+use canetwin_trial::Trial;
+use canetwin_twin::config::{Fidelity, TwinConfig};
+use canetwin_twin::cosim::NoSink;
+use canetwin_twin::setup::{Prepared, sha256_hex};
+
+/// The configurations the diagnosis simulates with.
+#[derive(Clone, Debug)]
+pub struct SimSetup {
+    /// The twin's configuration (drive, Hall sensor, controller, surrogate).
+    pub twin: Loaded<TwinConfig>,
+    /// The seed meter's.
+    pub meter: Loaded<SeedFillingConfig>,
+}
+
+impl SimSetup {
+    /// The embedded default twin and seed meter.
+    pub fn embedded() -> Result<Self, DiagnoseError> {
+        use canetwin_meter::config::ScenarioConfig;
+        let twin = TwinConfig::embedded();
+        let meter = twin.config.meter(&twin.source).map_err(|e| DiagnoseError::Config(e.to_string()))?;
+        Ok(Self { twin, meter })
+    }
+
+    /// The twin prepared for `obs`'s conditions (angle, billets, setpoint, chain start, duration, a feed
+    /// when the trial counted more billets than it loaded) with the extensions `ext` and `seed`.
+    pub fn prepared(&self, obs: &Observed, ext: &Extensions, seed: u64) -> Result<Prepared, DiagnoseError> {
+        let mut twin = self.twin.clone();
+        let t = &mut twin.config.twin;
+        t.fidelity = Fidelity::Surrogate;
+        t.duration_s = obs.end_s + 0.5;
+        t.chain_start_s = obs.chain_start_s;
+        t.setpoint_rpm = obs.setpoint_rpm.unwrap_or_else(|| obs.mean_rpm());
+        t.planting_rate_per_m = 0.0;
+        let mut meter = self.meter.clone();
+        let m = &mut meter.config;
+        m.chain.angle_deg = obs.angle_deg;
+        m.billets.count = obs.billets;
+        m.simulation.seed = seed;
+        m.simulation.end_time_s = t.duration_s;
+        m.chain.start_s = obs.chain_start_s;
+        if obs.was_fed() {
+            m.feed.mode = FeedMode::Level;
+            m.feed.level = obs.median_box().round().max(1.0) as u32;
+            m.feed.rate_per_s = m.feed.rate_per_s.max(15.0);
+        }
+        m.extensions = ext.clone();
+        Prepared::new(twin, meter, None).map_err(|e| DiagnoseError::Simulation(e.to_string()))
+    }
+
+    /// A simulated trial at `obs`'s conditions.
+    pub fn simulate(&self, obs: &Observed, ext: &Extensions, seed: u64) -> Result<Trial, DiagnoseError> {
+        let p = self.prepared(obs, ext, seed)?;
+        let mut c = p.builtin_controller();
+        let o = p.run(&mut c, &mut NoSink).map_err(|e| DiagnoseError::Simulation(e.to_string()))?;
+        Ok(p.trial(&o, &sha256_hex(&p.meter.source.text)))
+    }
+
+    /// Motor displacement (m³/rev), the valve's full flow (m³/s) and the baseline leakage (m³/(s·Pa)).
+    pub fn hydraulics(&self) -> (f64, f64, f64) {
+        let p = &self.twin.config.drive.plant;
+        (p.displacement_m3_per_rev, p.valve_max_flow_m3_s, p.leakage_m3_per_s_pa)
+    }
+}
+
+/// What the baseline's own runs give for the drive and sensor statistics.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Reference {
+    /// Runs.
+    pub runs: usize,
+    /// Long Hall intervals per interval (Jeffreys estimate: (count + ½)/(intervals + 1)).
+    pub long_rate: f64,
+    /// Short Hall intervals per interval (same).
+    pub short_rate: f64,
+    /// Intervals over all runs.
+    pub intervals: usize,
+    /// Robust jitter of the interval ratio, mean over runs.
+    pub jitter: f64,
+    /// The pressure's line ratios (power over local floor) per bin over the runs.
+    pub spectrum: Option<RefSpectrum>,
+    /// The effective leakage (m³/(s·Pa)): mean over runs, and the runs' standard deviation.
+    pub leakage: Option<(f64, f64)>,
+}
+
+impl Reference {
+    /// Runs the baseline `runs` times (seeds `seed0`, `seed0 + 1`, …) at `obs`'s conditions.
+    pub fn of_baseline(setup: &SimSetup, obs: &Observed, runs: usize, seed0: u64) -> Result<Self, DiagnoseError> {
+        Self::of_extension(setup, obs, &Extensions::default(), runs, seed0)
+    }
+
+    /// Runs the twin with the extensions `ext` `runs` times at `obs`'s conditions.
+    pub fn of_extension(
+        setup: &SimSetup,
+        obs: &Observed,
+        ext: &Extensions,
+        runs: usize,
+        seed0: u64,
+    ) -> Result<Self, DiagnoseError> {
+        let (disp, qmax, _) = setup.hydraulics();
+        let (pitch, teeth, magnets) = defaults(setup);
+        let mut halls: Vec<HallStats> = Vec::new();
+        let mut ratios: Vec<Vec<f64>> = Vec::new();
+        let mut freqs = Vec::new();
+        let mut leaks = Vec::new();
+        for r in 0..runs {
+            let trial = setup.simulate(obs, ext, seed0 + r as u64)?;
+            let o = Observed::from_trial(&trial, teeth, pitch, magnets);
+            halls.push(hall_stats(&o));
+            if let Some(d) = &o.drive {
+                let s = Spectrum::welch(&d.pressure_pa, d.dt_s);
+                if !s.power.is_empty() {
+                    freqs = s.freqs_hz.clone();
+                    ratios.push(s.ratios());
+                }
+                let (c, _, m) = leakage_estimate(d, disp, qmax);
+                if m >= 3 {
+                    leaks.push(c);
+                }
+            }
+        }
+        let intervals: usize = halls.iter().map(|h| h.intervals).sum();
+        let long: usize = halls.iter().map(|h| h.long).sum();
+        let short: usize = halls.iter().map(|h| h.short).sum();
+        let jit: Vec<f64> = halls.iter().filter(|h| h.intervals > 0).map(|h| h.jitter).collect();
+        let spectrum = (!ratios.is_empty() && ratios.iter().all(|r| r.len() == freqs.len())).then(|| {
+            let k = ratios.len() as f64;
+            let lns: Vec<Vec<f64>> = ratios.iter().map(|r| r.iter().map(|x| x.max(1e-12).ln()).collect()).collect();
+            let mean_ln: Vec<f64> = (0..freqs.len()).map(|j| lns.iter().map(|r| r[j]).sum::<f64>() / k).collect();
+            let sd_ln = (0..freqs.len())
+                .map(|j| {
+                    if lns.len() < 2 {
+                        return 0.0;
+                    }
+                    (lns.iter().map(|r| (r[j] - mean_ln[j]).powi(2)).sum::<f64>() / (k - 1.0)).sqrt()
+                })
+                .collect();
+            RefSpectrum { freqs_hz: freqs.clone(), mean_ln, sd_ln }
+        });
+        let leakage = (!leaks.is_empty()).then(|| {
+            let m = leaks.iter().sum::<f64>() / leaks.len() as f64;
+            let sd = if leaks.len() > 1 {
+                (leaks.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (leaks.len() - 1) as f64).sqrt()
+            } else {
+                0.0
+            };
+            (m, sd)
+        });
+        Ok(Self {
+            runs,
+            long_rate: (long as f64 + 0.5) / (intervals as f64 + 1.0),
+            short_rate: (short as f64 + 0.5) / (intervals as f64 + 1.0),
+            intervals,
+            jitter: if jit.is_empty() { 0.0 } else { jit.iter().sum::<f64>() / jit.len() as f64 },
+            spectrum,
+            leakage,
+        })
+    }
+
+    /// How far the data's line ratio in bin `j` of `s` lies above the reference's (with `extra_ln` added to
+    /// the reference's log-ratio there: a candidate's line), in standard errors: the data's own periodogram
+    /// noise (1/M_eff on the log scale) and the reference runs' spread (at least that noise), inflated for
+    /// the finite number of runs. 0 without a reference.
+    pub fn spectral_z(&self, s: &Spectrum, j: usize, extra_ln: f64) -> f64 {
+        let Some(r) = &self.spectrum else { return 0.0 };
+        let f = s.freqs_hz[j];
+        let Some(i) =
+            (0..r.freqs_hz.len()).min_by(|&a, &b| (r.freqs_hz[a] - f).abs().total_cmp(&(r.freqs_hz[b] - f).abs()))
+        else {
+            return 0.0;
+        };
+        let m = s.effective_segments().max(1.0);
+        let noise = 1.0 / m;
+        let spread = r.sd_ln[i].powi(2).max(noise);
+        let var = noise + spread * (1.0 + 1.0 / self.runs.max(1) as f64);
+        let x = (s.power[j] / s.floor[j]).max(1e-12).ln();
+        (x - r.mean_ln[i] - extra_ln) / var.sqrt()
+    }
+
+    /// The reference's mean log line ratio at `f_hz` (0 without a reference).
+    pub fn mean_ln_at(&self, f_hz: f64) -> f64 {
+        let Some(r) = &self.spectrum else { return 0.0 };
+        (0..r.freqs_hz.len())
+            .min_by(|&a, &b| (r.freqs_hz[a] - f_hz).abs().total_cmp(&(r.freqs_hz[b] - f_hz).abs()))
+            .map_or(0.0, |i| r.mean_ln[i])
+    }
+}
+
+/// The reference runs' pressure spectrum: per bin the mean and standard deviation over the runs of the log
+/// line ratio (power over local floor).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RefSpectrum {
+    /// Bin frequencies (Hz).
+    pub freqs_hz: Vec<f64>,
+    /// Mean of ln(power/floor).
+    pub mean_ln: Vec<f64>,
+    /// Its standard deviation over the runs.
+    pub sd_ln: Vec<f64>,
+}
+
+/// The device values a trial may leave out, from the setup: (chain pitch (m), sprocket teeth, magnets).
+pub fn defaults(setup: &SimSetup) -> (f64, u32, u32) {
+    let c = &setup.meter.config.chain;
+    (c.pitch_m, c.sprocket_teeth, setup.twin.config.drive.hall.magnets)
+}
