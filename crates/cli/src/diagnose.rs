@@ -16,7 +16,8 @@ pub struct Args {
     /// A trial folder (`spec/trial-format.md`): trial.toml, fills.csv, and hall.csv / drive.csv if logged.
     #[arg(long, conflicts_with = "table", required_unless_present = "table")]
     trial: Option<PathBuf>,
-    /// A condition table (CSV: source,angle_deg,billets,rpm,sq,se,sm,bars,repeats).
+    /// A condition table (CSV: source,angle_deg,billets,rpm,sq,se,sm,bars,repeats); `wang2022`: the paper's
+    /// physical and EDEM Sq, compiled in. The first source's rows are diagnosed, a second is shown beside.
     #[arg(long)]
     table: Option<PathBuf>,
     /// Twin configuration (drive, Hall sensor, controller, surrogate; its meter_config names the seed
@@ -28,7 +29,7 @@ pub struct Args {
     #[arg(long, value_parser = ["surrogate", "dem"], default_value = "surrogate")]
     fidelity: String,
     /// Baseline runs of the drive and sensor references.
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = 8)]
     runs: usize,
     /// First seed of those runs.
     #[arg(long, default_value_t = 9000)]

@@ -98,7 +98,12 @@ pub fn run(
     quiet: bool,
     out: &Path,
 ) -> Result<()> {
-    let rows = canetwin_trial::read_conditions(table).with_context(|| format!("reading {}", table.display()))?;
+    // `wang2022` (when no such file exists): the paper's values, compiled in.
+    let rows = if table == Path::new("wang2022") && !table.exists() {
+        canetwin_trial::reference::wang2022_conditions()
+    } else {
+        canetwin_trial::read_conditions(table).with_context(|| format!("reading {}", table.display()))?
+    };
     let m = &s.meter.config;
     let fams = families(m.chain.bar_height_m, m.billets.length_m);
     let pb = progress::spinner(quiet, "table diagnosis");

@@ -397,27 +397,28 @@ pub fn fit_all(model: &Model<'_>, view: &View) -> Vec<Candidate> {
             }),
             ("rolling_friction_factor", |x| MaterialParameters { rolling_friction_factor: x, ..Default::default() }),
         ];
-        let mut best: Option<Candidate> = None;
+        // Each factor alone; the best is the candidate, and the others' fits that do as well (within one
+        // log-likelihood unit) are reported beside it: at one angle they act alike on the counts.
+        let mut fits: Vec<Candidate> = Vec::new();
         for (name, mk) in variants {
             if !material_has(model, name) {
                 continue;
             }
             let e = |lnx: f64| Extensions { material_parameters: Some(mk(lnx.exp())), ..Default::default() };
             let (lnx, ll, se) = maximise(|lnx| model.fill_ll(bars, &e(lnx)), (0.3f64).ln(), (3.0f64).ln());
-            let c = cand(
-                "material_parameters",
-                name,
-                e(lnx),
-                &[(name, lnx.exp(), se * lnx.exp())],
-                1,
-                ll - base_fill,
-                None,
-            );
-            if best.as_ref().is_none_or(|b| c.delta_ll > b.delta_ll) {
-                best = Some(c);
-            }
+            let p = [(name, lnx.exp(), se * lnx.exp())];
+            fits.push(cand("material_parameters", name, e(lnx), &p, 1, ll - base_fill, None));
         }
-        out.extend(best);
+        if let Some(i) = (0..fits.len()).max_by(|&a, &b| fits[a].delta_ll.total_cmp(&fits[b].delta_ll)) {
+            let mut c = fits[i].clone();
+            for (j, f) in fits.iter().enumerate() {
+                if j != i && c.delta_ll - f.delta_ll < 1.0 {
+                    c.parameters.extend(f.parameters.clone());
+                    c.uncertainty.extend(f.uncertainty.clone());
+                }
+            }
+            out.push(c);
+        }
     }
     let ln_n = (view.observations().max(2) as f64).ln();
     for c in &mut out {
@@ -458,14 +459,34 @@ fn line_in_bin(s: &Spectrum, reference: &Reference, j: usize) -> (Option<(f64, f
 fn best_line(view: &View, reference: &Reference, tooth_hz: f64) -> (Option<f64>, Option<(f64, f64)>, f64) {
     let Some(s) = &view.spectrum else { return (None, None, 0.0) };
     let df = s.freqs_hz.get(1).zip(s.freqs_hz.first()).map_or(0.2, |(a, b)| a - b);
+    // The line with the largest excess power over the reference among those well above it (the
+    // fundamental: a clipped pressure's harmonics, and their aliases, are weaker).
+    let excess = |j: usize| (s.power[j] / s.floor[j]).max(1e-12).ln() - reference.mean_ln_at(s.freqs_hz[j]);
+    let away = |j: &usize| (s.freqs_hz[*j] - tooth_hz).abs() > 1.5 * df;
     let best = (0..s.freqs_hz.len())
-        .filter(|&j| (s.freqs_hz[j] - tooth_hz).abs() > 1.5 * df)
-        .map(|j| (j, reference.spectral_z(s, j, 0.0)))
-        .max_by(|a, b| a.1.total_cmp(&b.1));
+        .filter(|j| away(j) && reference.spectral_z(s, *j, 0.0) > 3.0)
+        .map(|j| (j, excess(j)))
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+        .or_else(|| {
+            (0..s.freqs_hz.len())
+                .filter(away)
+                .map(|j| (j, reference.spectral_z(s, j, 0.0)))
+                .max_by(|a, b| a.1.total_cmp(&b.1))
+        });
     match best {
         Some((j, _)) => {
             let (line, gain) = line_in_bin(s, reference, j);
-            (Some(s.freqs_hz[j]), line, gain)
+            // The peak between bins: a parabola through the log powers of the bin and its neighbours.
+            let f = if j > 0 && j + 1 < s.power.len() {
+                let (a, b, c) =
+                    (s.power[j - 1].max(1e-300).ln(), s.power[j].max(1e-300).ln(), s.power[j + 1].max(1e-300).ln());
+                let den = a - 2.0 * b + c;
+                let d = if den < 0.0 { (0.5 * (a - c) / den).clamp(-0.5, 0.5) } else { 0.0 };
+                s.freqs_hz[j] + d * df
+            } else {
+                s.freqs_hz[j]
+            };
+            (Some(f), line.map(|(_, x)| (f, x)), gain)
         }
         None => (None, None, 0.0),
     }

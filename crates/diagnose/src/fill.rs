@@ -157,6 +157,16 @@ fn grouped(
     group: impl Fn(usize, &Bar) -> usize,
     groups: usize,
 ) -> (f64, u32) {
+    let (x2, df) = grouped_raw(bars, probs, group, groups);
+    (x2 / dispersion(bars, probs), df)
+}
+
+fn grouped_raw(
+    bars: &[Bar],
+    probs: &[[f64; CATEGORIES]],
+    group: impl Fn(usize, &Bar) -> usize,
+    groups: usize,
+) -> (f64, u32) {
     let mut s = vec![0.0; groups];
     let mut e = vec![0.0; groups];
     let mut v = vec![0.0; groups];
@@ -170,7 +180,7 @@ fn grouped(
     let r = s.iter().sum::<f64>() / e.iter().sum::<f64>().max(1e-9);
     let used: Vec<usize> = (0..groups).filter(|&g| v[g] > 0.0 && e[g] > 0.0).collect();
     let x2: f64 = used.iter().map(|&g| (s[g] - r * e[g]).powi(2) / (r * r * v[g]).max(1e-9)).sum();
-    (x2 / dispersion(bars, probs), (used.len() as u32).saturating_sub(1).max(1))
+    (x2, (used.len() as u32).saturating_sub(1).max(1))
 }
 
 /// Pearson's dispersion of the counts about the model, floored at 1: Σ (c − μ)² / σ² / n. A count
@@ -188,6 +198,42 @@ pub fn dispersion(bars: &[Bar], probs: &[[f64; CATEGORIES]]) -> f64 {
         })
         .sum();
     (s / n).max(1.0)
+}
+
+/// The `time` test's raw statistics of `bars` against `probs`: the centred chi-square of the count sums
+/// in [`TIME_BINS`] equal-count bins, and the squared z of the residuals' linear trend (no dispersion
+/// correction: their null distribution is taken from simulations).
+pub fn time_statistics(bars: &[Bar], probs: &[[f64; CATEGORIES]]) -> (f64, f64) {
+    let n = bars.len();
+    if n < 2 {
+        return (0.0, 0.0);
+    }
+    let (xb, _) = grouped_raw(bars, probs, |i, _| i * TIME_BINS / n, TIME_BINS);
+    let t0 = bars[0].t_s;
+    let span = (bars[n - 1].t_s - t0).max(1e-9);
+    let tau: Vec<f64> = bars.iter().map(|b| (b.t_s - t0) / span).collect();
+    let tm = tau.iter().sum::<f64>() / n as f64;
+    let (mut num, mut den) = (0.0, 0.0);
+    for ((b, p), t) in bars.iter().zip(probs).zip(&tau) {
+        let (m, v) = moments(p);
+        num += (f64::from(b.count.min(4)) - m) * (t - tm);
+        den += v * (t - tm).powi(2);
+    }
+    (xb, num * num / den.max(1e-12))
+}
+
+/// Upper tail of `x` under a scaled chi-square matched to the mean m and variance v of `null` (Satterthwaite:
+/// df = 2m²/v, scale v/2m).
+pub fn scaled_chi_square_sf(x: f64, null: &[f64]) -> f64 {
+    let k = null.len() as f64;
+    let m = null.iter().sum::<f64>() / k;
+    let v = null.iter().map(|y| (y - m).powi(2)).sum::<f64>() / (k - 1.0).max(1.0);
+    if !(m > 0.0 && v > 0.0) {
+        return if x > m { 0.0 } else { 1.0 };
+    }
+    let df = (2.0 * m * m / v).max(0.5);
+    let scale = v / (2.0 * m);
+    canetwin_meter::stats::gamma_q(0.5 * df, 0.5 * x / scale)
 }
 
 /// Number of time bins of the `time` test.
@@ -214,6 +260,8 @@ pub fn group_means(
 pub fn discrepancies(
     bars: &[Bar],
     probs: &[[f64; CATEGORIES]],
+    marginal: &[[f64; CATEGORIES]],
+    time_null: Option<&[(f64, f64)]>,
     rake_bars: u32,
     teeth: u32,
     alpha: f64,
@@ -237,22 +285,20 @@ pub fn discrepancies(
     // bar_index: count sums per bar on the chain.
     let (x2, df) = grouped(bars, probs, |_, b| b.bar_index as usize, rake_bars.max(1) as usize);
     out.push(Discrepancy::new("bar_index", x2, df, alpha));
-    // time: count sums in equal-count bins along the trial, and a linear trend of the residuals.
-    let (xb, dfb) = grouped(bars, probs, |i, _| i * TIME_BINS / n, TIME_BINS);
-    let t0 = bars[0].t_s;
-    let span = (bars[n - 1].t_s - t0).max(1e-9);
-    let tau: Vec<f64> = bars.iter().map(|b| (b.t_s - t0) / span).collect();
-    let tm = tau.iter().sum::<f64>() / n as f64;
-    let (mut num, mut den) = (0.0, 0.0);
-    for ((b, p), t) in bars.iter().zip(probs).zip(&tau) {
-        let (m, v) = moments(p);
-        num += (f64::from(b.count.min(4)) - m) * (t - tm);
-        den += v * (t - tm).powi(2);
-    }
-    let z2 = num * num / den.max(1e-12) / dispersion(bars, probs);
-    let (p_bins, p_trend) = (chi_square_sf(xb, dfb), chi_square_sf(z2, 1));
+    // time: count sums in equal-count bins along the trial, and a linear trend of the residuals, against the
+    // model's distributions not conditioned on the data (`marginal`), so that the expectation cannot follow
+    // the data; their null distribution comes from the baseline runs (`time_null`), whose jams are as long as
+    // the model's.
+    let (xb, z2) = time_statistics(bars, marginal);
+    let (p_bins, p_trend) = match time_null {
+        Some(null) if null.len() >= 3 => (
+            scaled_chi_square_sf(xb, &null.iter().map(|x| x.0).collect::<Vec<_>>()),
+            scaled_chi_square_sf(z2, &null.iter().map(|x| x.1).collect::<Vec<_>>()),
+        ),
+        _ => (chi_square_sf(xb, TIME_BINS as u32 - 1), chi_square_sf(z2, 1)),
+    };
     let p_time = (2.0 * p_bins.min(p_trend)).min(1.0);
-    let (stat, df) = if p_trend <= p_bins { (z2, 1) } else { (xb, dfb) };
+    let (stat, df) = if p_trend <= p_bins { (z2, 1) } else { (xb, TIME_BINS as u32 - 1) };
     out.push(Discrepancy { p_value: p_time, significant: p_time < alpha, ..Discrepancy::new("time", stat, df, alpha) });
     // sprocket_phase: count sums against the drive wheel's phase, one bin per tooth.
     let z = teeth.max(2) as usize;

@@ -30,7 +30,7 @@ pub struct TruthRun {
 
 impl Default for TruthRun {
     fn default() -> Self {
-        Self { angle_deg: 117.0, setpoint_rpm: 90.0, duration_s: 240.0, feed_level: 150, miscount: 0.01, seed: 1 }
+        Self { angle_deg: 117.0, setpoint_rpm: 90.0, duration_s: 300.0, feed_level: 80, miscount: 0.01, seed: 1 }
     }
 }
 
@@ -74,4 +74,108 @@ pub fn truth_trial(setup: &SimSetup, hidden: &Extensions, run: &TruthRun) -> Res
         }
     }
     Ok(trial)
+}
+
+/// The hidden effect of a test case: `mechanism` (a catalogue name, or `none` for the null) with its size
+/// drawn from `spec/diagnosis.md`'s ranges by `seed`.
+pub fn draw_case(mechanism: &str, seed: u64) -> Option<Extensions> {
+    use canetwin_meter::extensions::*;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x9E37_79B9) ^ 0xD1A6);
+    let mut u = |a: f64, b: f64| a + (b - a) * rng.random::<f64>();
+    let e = Extensions::default();
+    Some(match mechanism {
+        "none" => e,
+        "defective_rake_bar" => Extensions {
+            defective_rake_bar: Some(DefectiveRakeBar {
+                bar_index: (u(0.0, 10.0) as u32).min(9),
+                height_loss_m: u(0.008, 0.015),
+            }),
+            ..e
+        },
+        "hall_missing_magnet" => Extensions {
+            hall_missing_magnet: Some(HallMissingMagnet { magnet_index: (u(0.0, 12.0) as u32).min(11) }),
+            ..e
+        },
+        "hall_double_pulse" => {
+            Extensions { hall_double_pulse: Some(HallDoublePulse { probability: u(0.01, 0.05) }), ..e }
+        }
+        "motor_leakage" => {
+            Extensions { motor_leakage: Some(MotorLeakage { leakage_m3_per_s_pa: u(2.5e-11, 1e-10) }), ..e }
+        }
+        "box_vibration" => Extensions {
+            box_vibration: Some(BoxVibration { amplitude_m: u(0.0005, 0.002), frequency_hz: u(10.0, 30.0) }),
+            ..e
+        },
+        "chain_vibration" => Extensions {
+            chain_vibration: Some(ChainVibration {
+                chordal_action: false,
+                amplitude_m: u(0.0005, 0.002),
+                frequency_hz: u(10.0, 30.0),
+            }),
+            ..e
+        },
+        "billet_shape" => {
+            Extensions { billet_shape: Some(BilletShape { length_m: u(0.040, 0.060), ..Default::default() }), ..e }
+        }
+        "material_parameters" => {
+            let f = 1.0 + if u(0.0, 1.0) < 0.5 { -u(0.2, 0.4) } else { u(0.2, 0.4) };
+            let m = if u(0.0, 1.0) < 0.5 {
+                MaterialParameters { billet_billet_friction_factor: f, ..Default::default() }
+            } else {
+                MaterialParameters { billet_steel_friction_factor: f, ..Default::default() }
+            };
+            Extensions { material_parameters: Some(m), ..e }
+        }
+        _ => return None,
+    })
+}
+
+/// Whether a named cause recovers the hidden effect: the same mechanism, and its parameters within
+/// `tol` (±25 % in `spec/diagnosis.md`): indices exactly; a probability, a leakage, a height loss, a vibration's
+/// amplitude and frequency (the box's peak acceleration, the only combination its data determine) relative
+/// to their values; a billet length's and a material factor's change from the baseline relative to that
+/// change. `baseline_length_m` is the baseline's billet length (m).
+pub fn recovered(truth: &Extensions, cause: &crate::candidates::Candidate, tol: f64, baseline_length_m: f64) -> bool {
+    let p = |k: &str| cause.parameters.get(k).copied().unwrap_or(f64::NAN);
+    let near = |x: f64, t: f64| (x - t).abs() <= tol * t.abs();
+    let Some(name) = truth.active().first().copied() else { return false };
+    if cause.mechanism != name {
+        return false;
+    }
+    match name {
+        "defective_rake_bar" => {
+            let d = truth.defective_rake_bar.as_ref().expect("active");
+            p("bar_index") == f64::from(d.bar_index) && near(p("height_loss_m"), d.height_loss_m)
+        }
+        "hall_missing_magnet" => {
+            p("magnet_index") == f64::from(truth.hall_missing_magnet.as_ref().expect("active").magnet_index)
+        }
+        "hall_double_pulse" => near(p("probability"), truth.hall_double_pulse.as_ref().expect("active").probability),
+        "motor_leakage" => {
+            near(p("leakage_m3_per_s_pa"), truth.motor_leakage.as_ref().expect("active").leakage_m3_per_s_pa)
+        }
+        "box_vibration" => near(p("acceleration_g"), truth.box_vibration.as_ref().expect("active").vibration_g()),
+        "chain_vibration" => {
+            let c = truth.chain_vibration.as_ref().expect("active");
+            if c.chordal_action {
+                cause.variant == "chordal_action"
+            } else {
+                near(p("amplitude_m"), c.amplitude_m) && near(p("frequency_hz"), c.frequency_hz)
+            }
+        }
+        "billet_shape" => {
+            let s = truth.billet_shape.as_ref().expect("active");
+            near(p("length_m") - baseline_length_m, s.length_m - baseline_length_m)
+        }
+        "material_parameters" => {
+            let m = truth.material_parameters.as_ref().expect("active");
+            let (k, f) = if m.billet_billet_friction_factor != 1.0 {
+                ("billet_billet_friction_factor", m.billet_billet_friction_factor)
+            } else {
+                ("billet_steel_friction_factor", m.billet_steel_friction_factor)
+            };
+            near(p(k) - 1.0, f - 1.0)
+        }
+        _ => false,
+    }
 }

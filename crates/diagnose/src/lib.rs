@@ -123,7 +123,7 @@ pub struct Gain {
 /// Options of a diagnosis.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Options {
-    /// Baseline runs for the drive and sensor references (default 4).
+    /// Baseline runs for the drive and sensor references (default 8).
     pub runs: usize,
     /// Their first seed (default 9000).
     pub seed: u64,
@@ -131,7 +131,7 @@ pub struct Options {
 
 impl Default for Options {
     fn default() -> Self {
-        Self { runs: 4, seed: 9000 }
+        Self { runs: 8, seed: 9000 }
     }
 }
 
@@ -150,6 +150,8 @@ pub struct Diagnosis {
     pub cause: Option<Candidate>,
     /// The runner-up when ambiguous.
     pub alternative: Option<Candidate>,
+    /// Every other mechanism within ΔBIC 2 of the best when ambiguous (the runner-up first).
+    pub alternatives: Vec<Candidate>,
     /// Dimensions left unexplained.
     pub unexplained: Vec<&'static str>,
     /// Held-out gain of the cause.
@@ -181,14 +183,30 @@ fn model<'a>(setup: &SimSetup, surrogate: &'a SurrogateFile, obs: &Observed, ref
 
 /// The tests of every dimension of `view`: the counts under the extension `fill_ext`, the drive and sensor
 /// data against the model's reference runs.
-fn tests(model: &Model<'_>, obs: &Observed, view: &View, fill_ext: &Extensions) -> Vec<Discrepancy> {
+/// `explained_line`: a fitted spectral line (Hz) whose neighbourhood and harmonics (aliased into the band)
+/// the spectrum test leaves out: the extension explains the line, its exact power and leakage pattern are a
+/// matter of the parameters' precision.
+fn tests(
+    model: &Model<'_>,
+    obs: &Observed,
+    view: &View,
+    fill_ext: &Extensions,
+    explained_line: Option<f64>,
+) -> Vec<Discrepancy> {
     let ext = &Extensions::default();
     // One-step-ahead distributions (conditioned on the observed previous count): their residuals are
     // martingale differences, uncorrelated under the model even though successive bars are not
     // independent (runs of empty bars when the bed jams), so the grouped tests keep their level.
     let probs = model.fill.all_probabilities(&view.bars, fill_ext);
-    let mut dims = fill::discrepancies(&view.bars, &probs, obs.rake_bars, obs.teeth, 1.0);
+    let marginal = model.fill.marginal_probabilities(&view.bars, fill_ext);
     let r = model.reference;
+    let null: Vec<(f64, f64)> = r
+        .fill_runs
+        .iter()
+        .filter(|b| b.len() >= 20)
+        .map(|b| fill::time_statistics(b, &model.fill.marginal_probabilities(b, fill_ext)))
+        .collect();
+    let mut dims = fill::discrepancies(&view.bars, &probs, &marginal, Some(&null), obs.rake_bars, obs.teeth, 1.0);
     if view.hall.intervals > 0 {
         let n = view.hall.intervals as f64;
         let long =
@@ -204,26 +222,46 @@ fn tests(model: &Model<'_>, obs: &Observed, view: &View, fill_ext: &Extensions) 
         let p_long = two_sided(view.hall.long, n * long);
         let p_short = two_sided(view.hall.short, n * short);
         let p_jit = if r.jitter > 0.0 && view.hall.jitter > 0.0 {
-            let z =
-                (view.hall.jitter.powi(2) / r.jitter.powi(2)).ln() / (2.0 / n + 2.0 / r.intervals.max(1) as f64).sqrt();
+            // ln of a squared MAD: variance 4 × 1.36/n for Gaussian ratios (the MAD's efficiency is 37 %).
+            let z = (view.hall.jitter.powi(2) / r.jitter.powi(2)).ln()
+                / (5.44 / n + 5.44 / r.intervals.max(1) as f64).sqrt();
             chi_square_sf(z * z, 1)
         } else {
             1.0
         };
         let p = (3.0 * p_long.min(p_short).min(p_jit)).min(1.0);
-        let stat = view.hall.long.max(view.hall.short) as f64;
+        // On the chi-square scale of the smallest p: −2 ln p.
+        let stat = -2.0 * p.max(1e-300).ln();
         dims.push(Discrepancy::with_p("hall_intervals", stat, 1, p, 1.0));
     }
     if let Some(s) = &view.spectrum
         && r.spectrum.is_some()
     {
-        let z = (0..s.freqs_hz.len()).map(|j| r.spectral_z(s, j, 0.0)).fold(0.0f64, f64::max);
+        let df = s.freqs_hz.get(1).zip(s.freqs_hz.first()).map_or(0.2, |(a, b)| a - b);
+        let nyquist = 0.5 / obs.drive.as_ref().map_or(0.01, |d| d.dt_s);
+        let near_line = |f: f64| {
+            explained_line.is_some_and(|f0| {
+                (1..=8).any(|h| {
+                    let fh = f0 * h as f64;
+                    // The harmonic, folded about the Nyquist frequency into [0, Nyquist].
+                    let folded = (fh % (2.0 * nyquist) - nyquist).abs();
+                    let folded = nyquist - folded;
+                    (f - folded).abs() <= 3.5 * df
+                })
+            })
+        };
+        let z = (0..s.freqs_hz.len())
+            .filter(|&j| !near_line(s.freqs_hz[j]))
+            .map(|j| r.spectral_z(s, j, 0.0))
+            .fold(0.0f64, f64::max);
         let p = (s.freqs_hz.len() as f64 * 0.5 * chi_square_sf(z * z, 1)).min(1.0);
         dims.push(Discrepancy::with_p("drive_spectrum", z * z, 1, p, 1.0));
     }
     if let (Some((c, se, _)), Some((c0, sd0))) = (view.leakage, r.leakage) {
         let predicted = c0 + ext.motor_leakage.as_ref().map_or(0.0, |l| l.leakage_m3_per_s_pa - model.base_leakage);
-        let z2 = (c - predicted).powi(2) / (se * se + sd0 * sd0 + 1e-40);
+        // A 5 % model tolerance: the estimate is so precise that a vibration's pressure ripple or a slightly
+        // wrong parameter would otherwise count as a discrepancy of its own.
+        let z2 = (c - predicted).powi(2) / (se * se + sd0 * sd0 + (0.05 * c0).powi(2) + 1e-40);
         dims.push(Discrepancy::new("speed_vs_load", z2, 1, 1.0));
     }
     let alpha = FAMILY_ALPHA / dims.len().max(1) as f64;
@@ -231,6 +269,19 @@ fn tests(model: &Model<'_>, obs: &Observed, view: &View, fill_ext: &Extensions) 
         d.significant = d.p_value < alpha;
     }
     dims
+}
+
+/// The dimensions a mechanism's signature shows in (`spec/diagnosis.md`'s catalogue, and what the twin's
+/// drive does with it: a shaken chain also shakes the Hall intervals and the valve's flow).
+pub fn signature(mechanism: &str) -> &'static [&'static str] {
+    match mechanism {
+        "chain_vibration" => &["totals", "sprocket_phase", "drive_spectrum", "hall_intervals", "speed_vs_load"],
+        "box_vibration" | "billet_shape" | "material_parameters" => &["totals"],
+        "defective_rake_bar" => &["bar_index", "totals", "sprocket_phase"],
+        "hall_missing_magnet" | "hall_double_pulse" => &["hall_intervals", "drive_spectrum"],
+        "motor_leakage" => &["speed_vs_load", "drive_spectrum"],
+        _ => &[],
+    }
 }
 
 /// Which log-likelihood part a mechanism's gain is measured in, and its metric name.
@@ -268,7 +319,7 @@ pub fn diagnose_trial(
     let hyd = setup.hydraulics();
     let view = View::of(&obs, f64::NEG_INFINITY, f64::INFINITY, hyd);
     let base = Extensions::default();
-    let discrepancies = tests(&model, &obs, &view, &base);
+    let discrepancies = tests(&model, &obs, &view, &base, None);
     let candidates = fit_all(&model, &view);
     let not_calibrated: Vec<&'static str> = {
         let e = &surrogate.extensions;
@@ -293,6 +344,7 @@ pub fn diagnose_trial(
         candidates: candidates.clone(),
         cause: None,
         alternative: None,
+        alternatives: Vec::new(),
         unexplained: Vec::new(),
         gain: None,
         observed: obs.clone(),
@@ -303,21 +355,63 @@ pub fn diagnose_trial(
     if significant.is_empty() {
         return Ok(d);
     }
-    let Some(best) = candidates.first().filter(|c| c.score < STRONG_BIC).cloned() else {
+    let Some(mut best) = candidates.first().filter(|c| c.score < STRONG_BIC).cloned() else {
         d.verdict = Verdict::UnexplainedDiscrepancy;
         d.unexplained = significant;
         return Ok(d);
     };
     // The residual check: the counts under the fitted extension, the drive and sensor data against runs
     // of the extended twin itself.
-    let ext_reference = Reference::of_extension(setup, &obs, &best.ext, opts.runs, opts.seed)?;
+    let mut ext_reference = Reference::of_extension(setup, &obs, &best.ext, opts.runs, opts.seed)?;
+    // A rig vibration's amplitude from its line in the pressure: the ripple grows with it (linearly until
+    // the pressure clips), so the extended twin's line power against the data's rescales the fill's estimate,
+    // a few times on two runs each, until it settles within 2 %.
+    if best.variant == "rig_vibration" {
+        let mut probe = Reference::of_extension(setup, &obs, &best.ext, 2, opts.seed)?;
+        for _ in 0..4 {
+            let (Some(s), Some(cv)) = (&view.spectrum, best.ext.chain_vibration.clone()) else { break };
+            let Some(j) = s.bin_of(cv.frequency_hz) else { break };
+            let excess = probe.mean_ln_power_at(s.freqs_hz[j]).map_or(0.0, |lp| s.power[j].max(1e-300).ln() - lp);
+            let amp = (cv.amplitude_m * (0.5 * excess).exp()).min(0.02);
+            if !(amp.is_finite() && amp > 0.0) {
+                break;
+            }
+            best.ext.chain_vibration =
+                Some(canetwin_meter::extensions::ChainVibration { amplitude_m: amp, ..cv.clone() });
+            best.parameters.insert("amplitude_m".into(), amp);
+            best.parameters
+                .insert("acceleration_g".into(), canetwin_meter::extensions::vibration_g(amp, cv.frequency_hz));
+            if (amp / cv.amplitude_m).ln().abs() < 0.02 {
+                break;
+            }
+            probe = Reference::of_extension(setup, &obs, &best.ext, 2, opts.seed)?;
+        }
+        ext_reference = Reference::of_extension(setup, &obs, &best.ext, opts.runs, opts.seed)?;
+    }
     let ext_model = crate::model(setup, surrogate, &obs, &ext_reference);
-    d.residual = tests(&ext_model, &obs, &view, &best.ext);
+    let line = best.ext.chain_vibration.as_ref().and_then(|c| {
+        if c.amplitude_m > 0.0 {
+            Some(c.frequency_hz)
+        } else if c.chordal_action {
+            Some(f64::from(obs.teeth) * obs.mean_rpm() / 60.0)
+        } else {
+            None
+        }
+    });
+    d.residual = tests(&ext_model, &obs, &view, &best.ext, line);
     d.probabilities.1 = model.fill.all_probabilities(&view.bars, &best.ext);
     let left: Vec<&'static str> = d
         .residual
         .iter()
-        .filter(|r| r.significant && significant.contains(&r.dimension))
+        .filter(|r| {
+            // Still significant and not mostly explained. In the mechanism's own signature (the catalogue's),
+            // a residual statistic below 30 % of the baseline's is the fitted parameters' precision (a
+            // vibration's exact ripple, the Hall intervals it shakes); elsewhere any significant residual is
+            // something the mechanism does not explain.
+            let before = d.discrepancies.iter().find(|b| b.dimension == r.dimension).map_or(0.0, |b| b.statistic);
+            let own = signature(best.mechanism).contains(&r.dimension);
+            r.significant && significant.contains(&r.dimension) && (!own || r.statistic > 0.3 * before)
+        })
         .map(|r| r.dimension)
         .collect();
     d.gain = Some(held_out_gain(&model, &obs, &best, hyd));
@@ -327,11 +421,17 @@ pub fn diagnose_trial(
         d.unexplained = left;
         return Ok(d);
     }
-    if let Some(second) = candidates.get(1)
-        && second.score - best.score < AMBIGUOUS_BIC
-    {
+    // Runners-up of other mechanisms within ΔBIC 2 (a mechanism's own variants do not make it ambiguous).
+    let close: Vec<Candidate> = candidates
+        .iter()
+        .skip(1)
+        .filter(|c| c.mechanism != best.mechanism && c.score - best.score < AMBIGUOUS_BIC)
+        .cloned()
+        .collect();
+    if let Some(second) = close.first() {
         d.verdict = Verdict::Ambiguous;
         d.alternative = Some(second.clone());
+        d.alternatives = close;
         return Ok(d);
     }
     d.verdict = Verdict::CauseFound;

@@ -45,6 +45,7 @@ pub fn to_json(d: &Diagnosis, extension_file: Option<&str>) -> Value {
         "cause": cause.map(|c| json!({"mechanism": c.mechanism, "variant": c.variant, "parameters": c.parameters,
             "uncertainty": c.uncertainty})),
         "alternative": d.alternative.as_ref().map(candidate_json),
+        "alternatives": d.alternatives.iter().map(candidate_json).collect::<Vec<_>>(),
         "separating_data": d.alternative.as_ref().zip(cause).map(|(a, c)| separating_data(c.mechanism, a.mechanism)),
         "best_partial": (d.verdict == Verdict::UnexplainedDiscrepancy).then(|| d.cause.as_ref().map(candidate_json)).flatten(),
         "unexplained_dimensions": d.unexplained,

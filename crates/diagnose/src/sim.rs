@@ -88,6 +88,8 @@ pub struct Reference {
     pub spectrum: Option<RefSpectrum>,
     /// The effective leakage (m³/(s·Pa)): mean over runs, and the runs' standard deviation.
     pub leakage: Option<(f64, f64)>,
+    /// Each run's counted bars (for the null distributions of the fill statistics).
+    pub fill_runs: Vec<Vec<crate::data::Bar>>,
 }
 
 impl Reference {
@@ -108,17 +110,21 @@ impl Reference {
         let (pitch, teeth, magnets) = defaults(setup);
         let mut halls: Vec<HallStats> = Vec::new();
         let mut ratios: Vec<Vec<f64>> = Vec::new();
+        let mut powers: Vec<Vec<f64>> = Vec::new();
         let mut freqs = Vec::new();
         let mut leaks = Vec::new();
+        let mut fill_runs = Vec::new();
         for r in 0..runs {
             let trial = setup.simulate(obs, ext, seed0 + r as u64)?;
             let o = Observed::from_trial(&trial, teeth, pitch, magnets);
             halls.push(hall_stats(&o));
+            fill_runs.push(o.bars.clone());
             if let Some(d) = &o.drive {
                 let s = Spectrum::welch(&d.pressure_pa, d.dt_s);
                 if !s.power.is_empty() {
                     freqs = s.freqs_hz.clone();
                     ratios.push(s.ratios());
+                    powers.push(s.power.iter().map(|p| p.max(1e-300).ln()).collect());
                 }
                 let (c, _, m) = leakage_estimate(d, disp, qmax);
                 if m >= 3 {
@@ -142,7 +148,8 @@ impl Reference {
                     (lns.iter().map(|r| (r[j] - mean_ln[j]).powi(2)).sum::<f64>() / (k - 1.0)).sqrt()
                 })
                 .collect();
-            RefSpectrum { freqs_hz: freqs.clone(), mean_ln, sd_ln }
+            let mean_ln_power = (0..freqs.len()).map(|j| powers.iter().map(|r| r[j]).sum::<f64>() / k).collect();
+            RefSpectrum { freqs_hz: freqs.clone(), mean_ln, sd_ln, mean_ln_power }
         });
         let leakage = (!leaks.is_empty()).then(|| {
             let m = leaks.iter().sum::<f64>() / leaks.len() as f64;
@@ -161,6 +168,7 @@ impl Reference {
             jitter: if jit.is_empty() { 0.0 } else { jit.iter().sum::<f64>() / jit.len() as f64 },
             spectrum,
             leakage,
+            fill_runs,
         })
     }
 
@@ -184,6 +192,14 @@ impl Reference {
         (x - r.mean_ln[i] - extra_ln) / var.sqrt()
     }
 
+    /// The reference's mean log power at `f_hz` (ln Pa²; None without a reference).
+    pub fn mean_ln_power_at(&self, f_hz: f64) -> Option<f64> {
+        let r = self.spectrum.as_ref()?;
+        (0..r.freqs_hz.len())
+            .min_by(|&a, &b| (r.freqs_hz[a] - f_hz).abs().total_cmp(&(r.freqs_hz[b] - f_hz).abs()))
+            .map(|i| r.mean_ln_power[i])
+    }
+
     /// The reference's mean log line ratio at `f_hz` (0 without a reference).
     pub fn mean_ln_at(&self, f_hz: f64) -> f64 {
         let Some(r) = &self.spectrum else { return 0.0 };
@@ -203,6 +219,8 @@ pub struct RefSpectrum {
     pub mean_ln: Vec<f64>,
     /// Its standard deviation over the runs.
     pub sd_ln: Vec<f64>,
+    /// Mean of ln(power) (power in Pa² per bin).
+    pub mean_ln_power: Vec<f64>,
 }
 
 /// The device values a trial may leave out, from the setup: (chain pitch (m), sprocket teeth, magnets).
