@@ -5,7 +5,7 @@ use crate::output::{write_atomic, write_json};
 use crate::progress;
 use anyhow::{Context, Result};
 use canetwin_diagnose::sim::SimSetup;
-use canetwin_diagnose::table::{Family, SimSq, TableDiagnosis, diagnose_table, families};
+use canetwin_diagnose::table::{SimSq, TableDiagnosis, diagnose_table, families};
 use canetwin_diagnose::{DiagnoseError, Verdict};
 use canetwin_meter::extensions::Extensions;
 use canetwin_meter::surrogate::SurrogateFile;
@@ -20,7 +20,7 @@ use std::path::Path;
 /// Surrogate runs per angle and evaluation.
 const SURROGATE_RUNS: u64 = 24;
 /// DEM runs per angle and evaluation.
-const DEM_RUNS: u64 = 2;
+const DEM_RUNS: u64 = 3;
 
 /// The paper's condition: 200 billets, the chain at the uniform speed, the box emptying (no feed).
 fn surrogate_sq(s: &SimSetup, surrogate: &SurrogateFile, angle: f64, ext: &Extensions) -> Result<SimSq, DiagnoseError> {
@@ -55,6 +55,8 @@ fn dem_sq(s: &SimSetup, angle: f64, ext: &Extensions) -> Result<SimSq, DiagnoseE
                     c.chain.angle_deg = angle;
                     c.simulation.seed = seed;
                     c.extensions = ext.clone();
+                    // The counts are complete when the window closes; no need to simulate the empty box.
+                    c.counting.stop_at_window_end = true;
                     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().map_err(|e| e.to_string())?;
                     let o = pool
                         .install(|| canetwin_meter::run_seed_filling(&c, &mut canetwin_meter::NoHooks))
@@ -114,41 +116,13 @@ pub fn run(
     let mut sim = cached(&mut cache, &mut sur);
     let screen = diagnose_table(&rows, &fams, SURROGATE_RUNS as usize, "surrogate", &mut sim, &mut say)?;
     let d = if fidelity == "dem" {
-        // The DEM for the final numbers: the two best mechanisms of the surrogate's screening, each on a
-        // three-point grid around its fitted value.
-        let mut picked: Vec<Family> = Vec::new();
-        let mut names = Vec::new();
-        for c in &screen.candidates {
-            if names.contains(&c.mechanism) {
-                continue;
-            }
-            names.push(c.mechanism);
-            if let Some(f) = fams.iter().find(|f| f.variant == c.variant) {
-                let base = f.grid.iter().copied().find(|x| (f.make)(*x) == (f.make)(f.grid[0])).unwrap_or(f.grid[0]);
-                let neutral = neutral_value(f, base);
-                let x = c.parameter.1;
-                let far = x + (x - neutral);
-                let mut grid = vec![neutral, x, far];
-                grid.sort_by(f64::total_cmp);
-                grid.dedup_by(|a, b| (*a - *b).abs() < 1e-12);
-                picked.push(Family {
-                    mechanism: f.mechanism,
-                    variant: f.variant,
-                    parameter: f.parameter,
-                    grid,
-                    make: f.make,
-                });
-            }
-            if picked.len() == 2 {
-                break;
-            }
-        }
+        // The DEM for the final numbers: its own short grids of the fill families (the surrogate's screening
+        // is reported beside it).
+        let picked = canetwin_diagnose::table::dem_families(m.billets.length_m);
         let mut dem_cache = HashMap::new();
         let mut dem = |a: f64, e: &Extensions| dem_sq(s, a, e);
         let mut sim = cached(&mut dem_cache, &mut dem);
-        let mut d = diagnose_table(&rows, &picked, DEM_RUNS as usize, "dem", &mut sim, &mut say)?;
-        d.fidelity = "dem (candidates screened with the surrogate)".into();
-        d
+        diagnose_table(&rows, &picked, DEM_RUNS as usize, "dem", &mut sim, &mut say)?
     } else {
         screen.clone()
     };
@@ -162,7 +136,7 @@ pub fn run(
         "wall_time_s": t0.elapsed().as_secs_f64(),
     });
     if let (true, Some(c)) = (matches!(d.verdict, Verdict::CauseFound | Verdict::Ambiguous), d.candidates.first()) {
-        let f = fams.iter().find(|f| f.variant == c.variant).expect("a candidate comes from a family");
+        let f = fams.iter().find(|f| f.variant == c.variant).expect("a candidate comes from a family's variant");
         write_atomic(&out.join("extension.toml"), (f.make)(c.parameter.1).to_toml().as_bytes())?;
     }
     write_json(&out.join("diagnosis.json"), &json)?;
@@ -184,15 +158,6 @@ pub fn run(
     );
     println!("written to {} ({:.0} s)", out.display(), t0.elapsed().as_secs_f64());
     Ok(())
-}
-
-/// The family's parameter value that leaves the baseline unchanged.
-fn neutral_value(f: &Family, _first: f64) -> f64 {
-    match f.parameter {
-        "acceleration_g" | "height_loss_m" | "bent_fraction" => 0.0,
-        "length_m" => f.grid[0] + 0.015,
-        _ => 1.0,
-    }
 }
 
 fn sq_chart(d: &TableDiagnosis) -> Chart {

@@ -462,7 +462,7 @@ fn best_line(view: &View, reference: &Reference, tooth_hz: f64) -> (Option<f64>,
     // The line with the largest excess power over the reference among those well above it (the
     // fundamental: a clipped pressure's harmonics, and their aliases, are weaker).
     let excess = |j: usize| (s.power[j] / s.floor[j]).max(1e-12).ln() - reference.mean_ln_at(s.freqs_hz[j]);
-    let away = |j: &usize| (s.freqs_hz[*j] - tooth_hz).abs() > 1.5 * df;
+    let away = |j: &usize| (s.freqs_hz[*j] - tooth_hz).abs() > 0.5 * df;
     let best = (0..s.freqs_hz.len())
         .filter(|j| away(j) && reference.spectral_z(s, *j, 0.0) > 3.0)
         .map(|j| (j, excess(j)))
@@ -474,7 +474,11 @@ fn best_line(view: &View, reference: &Reference, tooth_hz: f64) -> (Option<f64>,
                 .max_by(|a, b| a.1.total_cmp(&b.1))
         });
     match best {
-        Some((j, _)) => {
+        Some((j0, _)) => {
+            // The line's own bin: the largest power within two bins of the chosen one.
+            let j = (j0.saturating_sub(2)..(j0 + 3).min(s.power.len()))
+                .max_by(|&a, &b| s.power[a].total_cmp(&s.power[b]))
+                .unwrap_or(j0);
             let (line, gain) = line_in_bin(s, reference, j);
             // The peak between bins: a parabola through the log powers of the bin and its neighbours.
             let f = if j > 0 && j + 1 < s.power.len() {

@@ -404,13 +404,12 @@ pub fn diagnose_trial(
         .residual
         .iter()
         .filter(|r| {
-            // Still significant and not mostly explained. In the mechanism's own signature (the catalogue's),
-            // a residual statistic below 30 % of the baseline's is the fitted parameters' precision (a
-            // vibration's exact ripple, the Hall intervals it shakes); elsewhere any significant residual is
-            // something the mechanism does not explain.
-            let before = d.discrepancies.iter().find(|b| b.dimension == r.dimension).map_or(0.0, |b| b.statistic);
+            // Still significant, outside the mechanism's own signature (the catalogue's): something the
+            // mechanism does not explain. Within its signature the score decides; what remains there after
+            // the fit is the parameters' precision (a strong vibration's exact ripple, the Hall intervals it
+            // shakes), reported in `residual` but not held against the cause.
             let own = signature(best.mechanism).contains(&r.dimension);
-            r.significant && significant.contains(&r.dimension) && (!own || r.statistic > 0.3 * before)
+            r.significant && significant.contains(&r.dimension) && !own
         })
         .map(|r| r.dimension)
         .collect();

@@ -92,6 +92,8 @@ pub struct Family {
     pub parameter: &'static str,
     /// Grid the parameter is evaluated on.
     pub grid: Vec<f64>,
+    /// The parameter's value that leaves the baseline unchanged (evaluated as the baseline itself).
+    pub neutral: f64,
     /// The extension at a parameter value.
     pub make: fn(f64) -> Extensions,
 }
@@ -106,6 +108,7 @@ pub fn families(bar_height_m: f64, length_m: f64) -> Vec<Family> {
             variant: "rig_vibration_20hz",
             parameter: "acceleration_g",
             grid: lin(0.0, 6.0, 7),
+            neutral: 0.0,
             make: |g| Extensions {
                 chain_vibration: Some(ChainVibration {
                     chordal_action: false,
@@ -120,6 +123,7 @@ pub fn families(bar_height_m: f64, length_m: f64) -> Vec<Family> {
             variant: "base_excitation_20hz",
             parameter: "acceleration_g",
             grid: lin(0.0, 6.0, 7),
+            neutral: 0.0,
             make: |g| Extensions {
                 box_vibration: Some(BoxVibration {
                     amplitude_m: g * G / (std::f64::consts::TAU * BOX_NOMINAL_HZ).powi(2),
@@ -133,6 +137,7 @@ pub fn families(bar_height_m: f64, length_m: f64) -> Vec<Family> {
             variant: "bar_0",
             parameter: "height_loss_m",
             grid: lin(0.0, 0.03, 7),
+            neutral: 0.0,
             make: |h| Extensions {
                 defective_rake_bar: Some(DefectiveRakeBar { bar_index: 0, height_loss_m: h }),
                 ..Default::default()
@@ -143,6 +148,7 @@ pub fn families(bar_height_m: f64, length_m: f64) -> Vec<Family> {
             variant: "length",
             parameter: "length_m",
             grid: lin(length_m - 0.015, length_m + 0.03, 7),
+            neutral: length_m,
             make: |l| Extensions {
                 billet_shape: Some(BilletShape { length_m: l, ..Default::default() }),
                 ..Default::default()
@@ -153,6 +159,7 @@ pub fn families(bar_height_m: f64, length_m: f64) -> Vec<Family> {
             variant: "bent_15deg",
             parameter: "bent_fraction",
             grid: lin(0.0, 1.0, 6),
+            neutral: 0.0,
             make: |f| Extensions {
                 billet_shape: Some(BilletShape { bent_fraction: f, bend_deg: 15.0, ..Default::default() }),
                 ..Default::default()
@@ -163,6 +170,7 @@ pub fn families(bar_height_m: f64, length_m: f64) -> Vec<Family> {
             variant: "billet_billet_friction",
             parameter: "billet_billet_friction_factor",
             grid: vec![0.4, 0.6, 0.8, 1.0, 1.3, 1.7, 2.2],
+            neutral: 1.0,
             make: |x| Extensions {
                 material_parameters: Some(MaterialParameters {
                     billet_billet_friction_factor: x,
@@ -176,6 +184,7 @@ pub fn families(bar_height_m: f64, length_m: f64) -> Vec<Family> {
             variant: "billet_steel_friction",
             parameter: "billet_steel_friction_factor",
             grid: vec![0.4, 0.6, 0.8, 1.0, 1.3, 1.7, 2.2],
+            neutral: 1.0,
             make: |x| Extensions {
                 material_parameters: Some(MaterialParameters { billet_steel_friction_factor: x, ..Default::default() }),
                 ..Default::default()
@@ -186,11 +195,37 @@ pub fn families(bar_height_m: f64, length_m: f64) -> Vec<Family> {
             variant: "rolling_friction",
             parameter: "rolling_friction_factor",
             grid: vec![0.3, 0.5, 0.75, 1.0, 1.5, 2.2, 3.0],
+            neutral: 1.0,
             make: |x| Extensions {
                 material_parameters: Some(MaterialParameters { rolling_friction_factor: x, ..Default::default() }),
                 ..Default::default()
             },
         },
+    ]
+}
+
+/// The families the DEM evaluates for a condition table (each DEM point is two seeded runs per angle, so
+/// the grids are short): the billet length, the two friction coefficients, and the two vibrations, each
+/// from neutral to well past the size the catalogue's ranges give.
+pub fn dem_families(length_m: f64) -> Vec<Family> {
+    let all = families(0.0, length_m);
+    let pick = |variant: &str, grid: Vec<f64>| {
+        let f = all.iter().find(|f| f.variant == variant).expect("a family of `families`");
+        Family {
+            mechanism: f.mechanism,
+            variant: f.variant,
+            parameter: f.parameter,
+            grid,
+            neutral: f.neutral,
+            make: f.make,
+        }
+    };
+    vec![
+        pick("length", vec![length_m, length_m + 0.01, length_m + 0.02]),
+        pick("billet_steel_friction", vec![1.0, 1.4, 2.0]),
+        pick("billet_billet_friction", vec![1.0, 1.4, 2.0]),
+        pick("rig_vibration_20hz", vec![0.0, 1.5, 4.0]),
+        pick("base_excitation_20hz", vec![0.0, 1.5, 4.0]),
     ]
 }
 
@@ -282,7 +317,7 @@ pub fn diagnose_table(
         progress(&format!("{} ({})", fam.mechanism, fam.variant));
         let mut sq = vec![vec![0.0; fam.grid.len()]; angles.len()];
         for (g, &x) in fam.grid.iter().enumerate() {
-            let ext = (fam.make)(x);
+            let ext = if (x - fam.neutral).abs() < 1e-12 { Extensions::default() } else { (fam.make)(x) };
             for (a, &ang) in angles.iter().enumerate() {
                 sq[a][g] = simulate(ang, &ext)?.sq;
             }

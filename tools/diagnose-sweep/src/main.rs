@@ -35,11 +35,11 @@ fn main() {
     };
     let length = setup.meter.config.billets.length_m;
     println!(
-        "| mechanism | seeds | hits | named (any params) | ambiguous | unexplained | no discrepancy | other cause |"
+        "| mechanism | seeds | hits (cause_found, params ±25 %, gain > 0) | named, any params | ambiguous, truth named with params ±25 % | ambiguous, truth not named | unexplained | no discrepancy | other cause |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
-    for m in mechs {
-        let (mut hit, mut named, mut amb, mut unex, mut none, mut other) = (0, 0, 0, 0, 0, 0);
+    println!("|---|---|---|---|---|---|---|---|---|");
+    let row = |m: &str| -> String {
+        let (mut hit, mut named, mut amb_ok, mut amb, mut unex, mut none, mut other) = (0, 0, 0, 0, 0, 0, 0);
         for seed in 1..=seeds {
             let truth = draw_case(m, seed).expect("a catalogue name");
             let run = TruthRun { seed: 100 * seed + 7, ..TruthRun::default() };
@@ -72,11 +72,33 @@ fn main() {
                         other += 1;
                     }
                 }
-                Verdict::Ambiguous => amb += 1,
+                Verdict::Ambiguous => {
+                    let gain = d.gain.as_ref().is_some_and(|g| g.extended > g.baseline);
+                    let among = d.cause.iter().chain(d.alternatives.iter()).find(|c| c.mechanism == m);
+                    if gain && among.is_some_and(|c| recovered(&truth, c, 0.25, length)) {
+                        amb_ok += 1;
+                    } else {
+                        amb += 1;
+                    }
+                }
                 Verdict::UnexplainedDiscrepancy => unex += 1,
                 Verdict::NoSignificantDiscrepancy => none += 1,
             }
         }
-        println!("| `{m}` | {seeds} | {hit} | {named} | {amb} | {unex} | {none} | {other} |");
+        format!("| `{m}` | {seeds} | {hit} | {named} | {amb_ok} | {amb} | {unex} | {none} | {other} |")
+    };
+    // Two mechanisms at a time (each diagnosis is sequential), rows printed in catalogue order.
+    let rows: Vec<String> = std::thread::scope(|sc| {
+        let chunks: Vec<Vec<&str>> = (0..2).map(|k| mechs.iter().copied().skip(k).step_by(2).collect()).collect();
+        let hs: Vec<_> = chunks
+            .into_iter()
+            .map(|c| sc.spawn(move || c.into_iter().map(|m| (m, row(m))).collect::<Vec<_>>()))
+            .collect();
+        let mut all: Vec<(&str, String)> = hs.into_iter().flat_map(|h| h.join().unwrap_or_default()).collect();
+        all.sort_by_key(|(m, _)| mechs.iter().position(|x| x == m));
+        all.into_iter().map(|x| x.1).collect()
+    });
+    for r in rows {
+        println!("{r}");
     }
 }
