@@ -227,16 +227,20 @@ pub fn calibrate_extensions(
         |m: &str| -> Vec<Obs> { results.iter().filter(|r| r.0 == m).flat_map(|r| r.1.iter().cloned()).collect() };
     let mut eff = ExtensionEffects::default();
     let mut report = Vec::new();
-    let mut fit = |name: &str, data: &[Obs], make: &dyn Fn(&[f64]) -> ExtensionEffects, dim: usize| -> Vec<f64> {
+    let mut fit = |name: &str,
+                   data: &[Obs],
+                   make: &dyn Fn(&[f64]) -> ExtensionEffects,
+                   dim: usize|
+     -> ExtensionEffects {
         let ll0 = log_lik(&file, &make(&vec![0.0; dim]), &basev, data);
         let x = nelder_mead(&|x| log_lik(&file, &make(x), &basev, data), &vec![0.0; dim], 0.3);
         let ll = log_lik(&file, &make(&x), &basev, data);
         report.push(format!("{name}: {} bars, coefficients {x:?}, log-likelihood gain {:.1}", data.len(), ll - ll0));
-        x
+        make(&x)
     };
     let cv = pick("chain_vibration");
     let bars = cv.len();
-    let x = fit(
+    let fitted = fit(
         "chain_vibration",
         &cv,
         &|x| ExtensionEffects {
@@ -245,10 +249,10 @@ pub fn calibrate_extensions(
         },
         3,
     );
-    eff.chain_vibration = Some(VibrationEffect { shift: x[0], shift_angle: x[1], log_scale: x[2], bars });
+    eff.chain_vibration = fitted.chain_vibration;
     let bv = pick("box_vibration");
     let bars = bv.len();
-    let x = fit(
+    let fitted = fit(
         "box_vibration",
         &bv,
         &|x| ExtensionEffects {
@@ -257,10 +261,10 @@ pub fn calibrate_extensions(
         },
         3,
     );
-    eff.box_vibration = Some(VibrationEffect { shift: x[0], shift_angle: x[1], log_scale: x[2], bars });
+    eff.box_vibration = fitted.box_vibration;
     let db = pick("defective_rake_bar");
     let bars = db.iter().filter(|o| o.3.defective_rake_bar.as_ref().is_some_and(|d| d.bar_index == o.2)).count();
-    let x = fit(
+    let fitted = fit(
         "defective_rake_bar",
         &db,
         &|x| ExtensionEffects {
@@ -269,10 +273,10 @@ pub fn calibrate_extensions(
         },
         1,
     );
-    eff.defective_rake_bar = Some(DefectEffect { shift_per_cm: x[0], bars });
+    eff.defective_rake_bar = fitted.defective_rake_bar;
     let bs = pick("billet_shape");
     let bars = bs.len();
-    let x = fit(
+    let fitted = fit(
         "billet_shape",
         &bs,
         &|x| ExtensionEffects {
@@ -281,10 +285,10 @@ pub fn calibrate_extensions(
         },
         3,
     );
-    eff.billet_shape = Some(ShapeEffect { length_shift: x[0], length_log_scale: x[1], bent_shift: x[2], bars });
+    eff.billet_shape = fitted.billet_shape;
     let mp = pick("material_parameters");
     let bars = mp.len();
-    let x = fit(
+    let fitted = fit(
         "material_parameters",
         &mp,
         &|x| ExtensionEffects {
@@ -300,14 +304,7 @@ pub fn calibrate_extensions(
         },
         3,
     );
-    eff.material_parameters = Some(MaterialEffect {
-        billet_billet_friction: x[0],
-        billet_steel_friction: x[1],
-        rolling_friction: x[2],
-        restitution: 0.0,
-        density: 0.0,
-        bars,
-    });
+    eff.material_parameters = fitted.material_parameters;
     file.extensions = eff;
     let head: String = text.lines().take_while(|l| l.starts_with('#')).map(|l| format!("{l}\n")).collect();
     let note = format!(
