@@ -53,7 +53,8 @@ fn main() {
                 }
             };
             let cause = d.cause.as_ref().map(|c| c.mechanism).unwrap_or("-");
-            let significant: Vec<&str> = d.discrepancies.iter().filter(|x| x.significant).map(|x| x.dimension).collect();
+            let significant: Vec<&str> =
+                d.discrepancies.iter().filter(|x| x.significant).map(|x| x.dimension).collect();
             eprintln!(
                 "{m} seed {seed}: {:?} {cause} {:?} significant {significant:?} unexplained {:?} (truth {})",
                 d.verdict,
