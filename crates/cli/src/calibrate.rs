@@ -112,6 +112,23 @@ fn run_data(angle: f64, rpm: f64, rows: impl Iterator<Item = (u32, u32)>) -> Vec
     .collect()
 }
 
+/// The configuration of one design run: `base` at chain angle `angle` (degrees), drive-wheel speed `rpm`
+/// and `seed`, stopping when the counting window closes.
+pub fn design_run(
+    base: &canetwin_meter::config::Loaded<SeedFillingConfig>,
+    angle: f64,
+    rpm: f64,
+    seed: u64,
+) -> canetwin_meter::config::Loaded<SeedFillingConfig> {
+    let mut l = base.clone();
+    let c = &mut l.config;
+    c.chain.angle_deg = angle;
+    c.chain.speed_mps = rpm / 60.0 * c.chain.sprocket_teeth as f64 * c.chain.pitch_m;
+    c.simulation.seed = seed;
+    c.counting.stop_at_window_end = true;
+    l
+}
+
 /// Drive-wheel rpm of a chain speed (m/s).
 fn rpm_of(cfg: &SeedFillingConfig, speed_mps: f64) -> f64 {
     speed_mps * 60.0 / (cfg.chain.sprocket_teeth as f64 * cfg.chain.pitch_m)
@@ -178,12 +195,7 @@ fn calibrate(a: &Args, base: &canetwin_meter::config::Loaded<SeedFillingConfig>)
     let pb = progress::bar(work.len() as u64, a.quiet, "calibrate", "runs");
     let t0 = std::time::Instant::now();
     let results = crate::pool::run_parallel(work.clone(), jobs, &pb, |(angle, rpm, seed)| {
-        let mut l = base.clone();
-        let c = &mut l.config;
-        c.chain.angle_deg = angle;
-        c.chain.speed_mps = rpm / 60.0 * c.chain.sprocket_teeth as f64 * c.chain.pitch_m;
-        c.simulation.seed = seed;
-        c.counting.stop_at_window_end = true;
+        let l = design_run(base, angle, rpm, seed);
         let dir = a.runs_dir.join(format!("{angle}deg_{rpm}rpm_s{seed}"));
         if let Some(reused) = reuse(&dir, angle, rpm, seed, &l.config)? {
             return Ok(Some(((angle, rpm, seed), reused.0, reused.1)));

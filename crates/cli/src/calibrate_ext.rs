@@ -183,13 +183,8 @@ pub fn calibrate_extensions(
     let pb = progress::bar(work.len() as u64, quiet, "calibrate extensions", "runs");
     let t0 = std::time::Instant::now();
     let results = crate::pool::run_parallel(work.clone(), jobs, &pb, |(mech, label, ext, angle, seed)| {
-        let mut l = base.clone();
-        let c = &mut l.config;
-        c.chain.angle_deg = angle;
-        c.chain.speed_mps = rpm / 60.0 * c.chain.sprocket_teeth as f64 * c.chain.pitch_m;
-        c.simulation.seed = seed;
-        c.counting.stop_at_window_end = true;
-        c.extensions = ext.clone();
+        let mut l = crate::calibrate::design_run(base, angle, rpm, seed);
+        l.config.extensions = ext.clone();
         let dir = runs_dir.join(format!("{label}_{angle}deg_s{seed}"));
         let marker = dir.join("extension.toml");
         let reusable = std::fs::read_to_string(&marker).is_ok_and(|t| t == ext.to_toml());

@@ -193,7 +193,6 @@ fn tests(
     fill_ext: &Extensions,
     explained_line: Option<f64>,
 ) -> Vec<Discrepancy> {
-    let ext = &Extensions::default();
     // One-step-ahead distributions (conditioned on the observed previous count): their residuals are
     // martingale differences, uncorrelated under the model even though successive bars are not
     // independent (runs of empty bars when the bed jams), so the grouped tests keep their level.
@@ -209,12 +208,9 @@ fn tests(
     let mut dims = fill::discrepancies(&view.bars, &probs, &marginal, Some(&null), obs.rake_bars, obs.teeth, 1.0);
     if view.hall.intervals > 0 {
         let n = view.hall.intervals as f64;
-        let long =
-            if ext.hall_missing_magnet.is_some() { 1.0 / f64::from(obs.magnets.max(2) - 1) } else { r.long_rate };
-        let short = match &ext.hall_double_pulse {
-            Some(d) => (d.probability / (1.0 + d.probability)).max(r.short_rate),
-            None => r.short_rate,
-        };
+        // The drive and sensor side is compared with the model's own runs (`reference`): its rates are the
+        // model's, whatever extension it was run with.
+        let (long, short) = (r.long_rate, r.short_rate);
         let two_sided = |k: usize, mu: f64| {
             let lower = gamma_q(k as f64 + 1.0, mu.max(1e-12));
             (2.0 * poisson_upper(k, mu).min(lower)).min(1.0)
@@ -258,7 +254,7 @@ fn tests(
         dims.push(Discrepancy::with_p("drive_spectrum", z * z, 1, p, 1.0));
     }
     if let (Some((c, se, _)), Some((c0, sd0))) = (view.leakage, r.leakage) {
-        let predicted = c0 + ext.motor_leakage.as_ref().map_or(0.0, |l| l.leakage_m3_per_s_pa - model.base_leakage);
+        let predicted = c0;
         // A 5 % model tolerance: the estimate is so precise that a vibration's pressure ripple or a slightly
         // wrong parameter would otherwise count as a discrepancy of its own.
         let z2 = (c - predicted).powi(2) / (se * se + sd0 * sd0 + (0.05 * c0).powi(2) + 1e-40);
