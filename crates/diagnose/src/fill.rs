@@ -222,18 +222,58 @@ pub fn time_statistics(bars: &[Bar], probs: &[[f64; CATEGORIES]]) -> (f64, f64) 
     (xb, num * num / den.max(1e-12))
 }
 
-/// Upper tail of `x` under a scaled chi-square matched to the mean m and variance v of `null` (Satterthwaite:
-/// df = 2m²/v, scale v/2m).
-pub fn scaled_chi_square_sf(x: f64, null: &[f64]) -> f64 {
-    let k = null.len() as f64;
-    let m = null.iter().sum::<f64>() / k;
-    let v = null.iter().map(|y| (y - m).powi(2)).sum::<f64>() / (k - 1.0).max(1.0);
-    if !(m > 0.0 && v > 0.0) {
-        return if x > m { 0.0 } else { 1.0 };
+/// Replicates of the `time` test's parametric bootstrap: p-values resolve to 1/1000, well below the
+/// per-dimension level (the family's 5 % over about 7 dimensions, 0.7 %).
+pub const TIME_REPLICATES: usize = 999;
+
+impl FillContext<'_> {
+    /// The `time` statistics' null distribution under `ext` at the data's own inputs (each bar's speed
+    /// and billets in the box): `replicates` count sequences drawn from the model's Markov chain (each bar
+    /// from its distribution given the previous drawn count, with the miscount allowance), each scored
+    /// against the same marginal distributions as the data ([`time_statistics`]). The model's jams, runs of
+    /// empty bars whose length the chain sets, are in the null as often as the model makes them, which a
+    /// handful of whole-twin runs cannot show. Deterministic in `seed`.
+    pub fn time_null(
+        &self,
+        bars: &[Bar],
+        marginal: &[[f64; CATEGORIES]],
+        ext: &Extensions,
+        replicates: usize,
+        seed: u64,
+    ) -> Vec<(f64, f64)> {
+        use rand::{Rng, SeedableRng};
+        let shifts: Vec<Shift> = bars.iter().map(|b| self.shift(ext, b)).collect();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut sim: Vec<Bar> = bars.to_vec();
+        (0..replicates)
+            .map(|_| {
+                let mut prev: Option<u32> = bars.first().and_then(|b| b.prev);
+                for (b, s) in sim.iter_mut().zip(&shifts) {
+                    b.prev = prev;
+                    let q = self.probabilities(b, *s);
+                    let u: f64 = rng.random();
+                    let mut acc = 0.0;
+                    let mut k = CATEGORIES - 1;
+                    for (j, qj) in q.iter().enumerate() {
+                        acc += qj;
+                        if u < acc {
+                            k = j;
+                            break;
+                        }
+                    }
+                    b.count = k as u32;
+                    prev = Some(k as u32);
+                }
+                time_statistics(&sim, marginal)
+            })
+            .collect()
     }
-    let df = (2.0 * m * m / v).max(0.5);
-    let scale = v / (2.0 * m);
-    canetwin_meter::stats::gamma_q(0.5 * df, 0.5 * x / scale)
+}
+
+/// Share of `null` at or above `x`, counting the data as one of the draws: (1 + #{y ≥ x}) / (n + 1).
+pub fn empirical_sf(x: f64, null: &[f64]) -> f64 {
+    let above = null.iter().filter(|&&y| y >= x).count();
+    (1 + above) as f64 / (null.len() + 1) as f64
 }
 
 /// Number of time bins of the `time` test.
@@ -287,13 +327,13 @@ pub fn discrepancies(
     out.push(Discrepancy::new("bar_index", x2, df, alpha));
     // time: count sums in equal-count bins along the trial, and a linear trend of the residuals, against the
     // model's distributions not conditioned on the data (`marginal`), so that the expectation cannot follow
-    // the data; their null distribution comes from the baseline runs (`time_null`), whose jams are as long as
-    // the model's.
+    // the data; their null distribution is the model's own (`time_null`: [`FillContext::time_null`]), whose
+    // jams are as long as the model makes them.
     let (xb, z2) = time_statistics(bars, marginal);
     let (p_bins, p_trend) = match time_null {
         Some(null) if null.len() >= 3 => (
-            scaled_chi_square_sf(xb, &null.iter().map(|x| x.0).collect::<Vec<_>>()),
-            scaled_chi_square_sf(z2, &null.iter().map(|x| x.1).collect::<Vec<_>>()),
+            empirical_sf(xb, &null.iter().map(|x| x.0).collect::<Vec<_>>()),
+            empirical_sf(z2, &null.iter().map(|x| x.1).collect::<Vec<_>>()),
         ),
         _ => (chi_square_sf(xb, TIME_BINS as u32 - 1), chi_square_sf(z2, 1)),
     };

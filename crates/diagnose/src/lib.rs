@@ -48,6 +48,8 @@ pub const FAMILY_ALPHA: f64 = 0.05;
 pub const STRONG_BIC: f64 = -6.0;
 /// Runner-up within this ΔBIC of the best: `ambiguous` (`spec/diagnosis.md`).
 pub const AMBIGUOUS_BIC: f64 = 2.0;
+/// Seed of the `time` test's parametric bootstrap (fixed: the same data give the same p-value).
+pub const TIME_NULL_SEED: u64 = 0x71AE;
 
 /// A diagnosis that could not be made.
 #[derive(Debug, thiserror::Error)]
@@ -199,12 +201,7 @@ fn tests(
     let probs = model.fill.all_probabilities(&view.bars, fill_ext);
     let marginal = model.fill.marginal_probabilities(&view.bars, fill_ext);
     let r = model.reference;
-    let null: Vec<(f64, f64)> = r
-        .fill_runs
-        .iter()
-        .filter(|b| b.len() >= 20)
-        .map(|b| fill::time_statistics(b, &model.fill.marginal_probabilities(b, fill_ext)))
-        .collect();
+    let null = model.fill.time_null(&view.bars, &marginal, fill_ext, fill::TIME_REPLICATES, TIME_NULL_SEED);
     let mut dims = fill::discrepancies(&view.bars, &probs, &marginal, Some(&null), obs.rake_bars, obs.teeth, 1.0);
     if view.hall.intervals > 0 {
         let n = view.hall.intervals as f64;
@@ -218,10 +215,15 @@ fn tests(
         let p_long = two_sided(view.hall.long, n * long);
         let p_short = two_sided(view.hall.short, n * short);
         let p_jit = if r.jitter > 0.0 && view.hall.jitter > 0.0 {
-            // ln of a squared MAD: variance 4 × 1.36/n for Gaussian ratios (the MAD's efficiency is 37 %).
-            let z = (view.hall.jitter.powi(2) / r.jitter.powi(2)).ln()
-                / (5.44 / n + 5.44 / r.intervals.max(1) as f64).sqrt();
-            chi_square_sf(z * z, 1)
+            // ln of a squared MAD: variance 4 × 1.36/n for Gaussian ratios (the MAD's efficiency is 37 %),
+            // or the reference runs' own spread where that is larger (the speed's wobble under the bed's
+            // load varies from run to run), then Student's t on the runs' degrees of freedom.
+            let sampling = 5.44 / n;
+            let per_run = r.jitter_ln_var.max(sampling);
+            let var = per_run * (1.0 + 1.0 / r.runs.max(1) as f64);
+            let z = (view.hall.jitter.powi(2) / r.jitter.powi(2)).ln() / var.sqrt();
+            let df = if r.jitter_ln_var > sampling && r.runs >= 2 { (r.runs - 1) as f64 } else { f64::INFINITY };
+            2.0 * t_sf(z.abs(), df)
         } else {
             1.0
         };
@@ -246,11 +248,15 @@ fn tests(
                 })
             })
         };
-        let z = (0..s.freqs_hz.len())
+        // The most significant bin (one-sided: a line above the reference's), Bonferroni over the bins.
+        let (z, p_bin) = (0..s.freqs_hz.len())
             .filter(|&j| !near_line(s.freqs_hz[j]))
-            .map(|j| r.spectral_z(s, j, 0.0))
-            .fold(0.0f64, f64::max);
-        let p = (s.freqs_hz.len() as f64 * 0.5 * chi_square_sf(z * z, 1)).min(1.0);
+            .map(|j| {
+                let (z, df) = r.spectral_z_df(s, j, 0.0);
+                (z, t_sf(z, df))
+            })
+            .fold((0.0f64, 1.0f64), |a, b| if b.1 < a.1 { b } else { a });
+        let p = (s.freqs_hz.len() as f64 * p_bin).min(1.0);
         dims.push(Discrepancy::with_p("drive_spectrum", z * z, 1, p, 1.0));
     }
     if let (Some((c, se, _)), Some((c0, sd0))) = (view.leakage, r.leakage) {
@@ -265,6 +271,19 @@ fn tests(
         d.significant = d.p_value < alpha;
     }
     dims
+}
+
+/// P(T > t) for Student's t with `df` degrees of freedom (the normal when `df` is infinite).
+pub fn t_sf(t: f64, df: f64) -> f64 {
+    use statrs::distribution::{ContinuousCDF, Normal, StudentsT};
+    if !t.is_finite() {
+        return if t > 0.0 { 0.0 } else { 1.0 };
+    }
+    if df.is_finite() && df > 0.0 {
+        StudentsT::new(0.0, 1.0, df).map_or(1.0, |d| d.sf(t))
+    } else {
+        Normal::standard().sf(t)
+    }
 }
 
 /// The dimensions a mechanism's signature shows in (`spec/diagnosis.md`'s catalogue, and what the twin's

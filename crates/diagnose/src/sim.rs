@@ -88,8 +88,9 @@ pub struct Reference {
     pub spectrum: Option<RefSpectrum>,
     /// The effective leakage (m³/(s·Pa)): mean over runs, and the runs' standard deviation.
     pub leakage: Option<(f64, f64)>,
-    /// Each run's counted bars (for the null distributions of the fill statistics).
-    pub fill_runs: Vec<Vec<crate::data::Bar>>,
+    /// Variance over the runs of ln(jitter²) (0 with fewer than 2 runs): the jitter measures the speed's
+    /// own wobble under the bed's load as well as the sensor's timing noise, which varies from run to run.
+    pub jitter_ln_var: f64,
 }
 
 impl Reference {
@@ -113,12 +114,10 @@ impl Reference {
         let mut powers: Vec<Vec<f64>> = Vec::new();
         let mut freqs = Vec::new();
         let mut leaks = Vec::new();
-        let mut fill_runs = Vec::new();
         for r in 0..runs {
             let trial = setup.simulate(obs, ext, seed0 + r as u64)?;
             let o = Observed::from_trial(&trial, teeth, pitch, magnets);
             halls.push(hall_stats(&o));
-            fill_runs.push(o.bars.clone());
             if let Some(d) = &o.drive {
                 let s = Spectrum::welch(&d.pressure_pa, d.dt_s);
                 if !s.power.is_empty() {
@@ -168,7 +167,15 @@ impl Reference {
             jitter: if jit.is_empty() { 0.0 } else { jit.iter().sum::<f64>() / jit.len() as f64 },
             spectrum,
             leakage,
-            fill_runs,
+            jitter_ln_var: {
+                let l: Vec<f64> = jit.iter().filter(|j| **j > 0.0).map(|j| (j * j).ln()).collect();
+                if l.len() < 2 {
+                    0.0
+                } else {
+                    let m = l.iter().sum::<f64>() / l.len() as f64;
+                    l.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (l.len() - 1) as f64
+                }
+            },
         })
     }
 
@@ -190,6 +197,28 @@ impl Reference {
         let var = noise + spread * (1.0 + 1.0 / self.runs.max(1) as f64);
         let x = (s.power[j] / s.floor[j]).max(1e-12).ln();
         (x - r.mean_ln[i] - extra_ln) / var.sqrt()
+    }
+
+    /// [`Self::spectral_z`] with its degrees of freedom (Welch–Satterthwaite): the reference runs' spread,
+    /// where it exceeds the periodogram noise, is estimated from `runs − 1` degrees of freedom, so a bin's
+    /// z follows Student's t rather than the normal; infinite where the noise alone sets the variance.
+    pub fn spectral_z_df(&self, s: &Spectrum, j: usize, extra_ln: f64) -> (f64, f64) {
+        let z = self.spectral_z(s, j, extra_ln);
+        let Some(r) = &self.spectrum else { return (z, f64::INFINITY) };
+        let f = s.freqs_hz[j];
+        let Some(i) =
+            (0..r.freqs_hz.len()).min_by(|&a, &b| (r.freqs_hz[a] - f).abs().total_cmp(&(r.freqs_hz[b] - f).abs()))
+        else {
+            return (z, f64::INFINITY);
+        };
+        let noise = 1.0 / s.effective_segments().max(1.0);
+        let sd2 = r.sd_ln[i].powi(2);
+        let k = 1.0 + 1.0 / self.runs.max(1) as f64;
+        if sd2 <= noise || self.runs < 2 {
+            return (z, f64::INFINITY);
+        }
+        let var = noise + sd2 * k;
+        (z, var * var / ((sd2 * k).powi(2) / (self.runs - 1) as f64))
     }
 
     /// The reference's mean log power at `f_hz` (ln Pa²; None without a reference).

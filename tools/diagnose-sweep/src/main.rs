@@ -3,7 +3,7 @@
 //! Prints per mechanism how often the cause was named with its parameters within ±25 % and a positive
 //! held-out gain (hits), and for the null how often anything was claimed (false alarms).
 //!
-//! `cargo run --release -p canetwin-diagnose-sweep -- [SEEDS] [MECHANISM ...]`
+//! `cargo run --release -p canetwin-diagnose-sweep -- [-v] [SEEDS] [MECHANISM ...]`
 
 use canetwin_diagnose::hidden::{TruthRun, draw_case, recovered, truth_trial};
 use canetwin_diagnose::sim::SimSetup;
@@ -11,7 +11,10 @@ use canetwin_diagnose::{Options, Verdict, diagnose_trial};
 use canetwin_meter::extensions::MECHANISMS;
 
 fn main() {
-    let args: Vec<String> = std::env::args().skip(1).collect();
+    let mut args: Vec<String> = std::env::args().skip(1).collect();
+    // `-v`: every dimension's p-value, the residual ones and the best candidates per case.
+    let verbose = args.iter().any(|a| a == "-v");
+    args.retain(|a| a != "-v");
     let seeds: u64 = args.first().and_then(|s| s.parse().ok()).unwrap_or(10);
     let chosen: Vec<String> = args.iter().skip(1).cloned().collect();
     let mut mechs: Vec<&str> = MECHANISMS.to_vec();
@@ -55,6 +58,22 @@ fn main() {
             let cause = d.cause.as_ref().map(|c| c.mechanism).unwrap_or("-");
             let significant: Vec<&str> =
                 d.discrepancies.iter().filter(|x| x.significant).map(|x| x.dimension).collect();
+            if verbose {
+                let line = |v: &[canetwin_diagnose::Discrepancy]| {
+                    v.iter().map(|x| format!("{}={:.2e}", x.dimension, x.p_value)).collect::<Vec<_>>().join(" ")
+                };
+                eprintln!("{m} seed {seed}: p {}", line(&d.discrepancies));
+                if !d.residual.is_empty() {
+                    eprintln!("{m} seed {seed}: residual p {}", line(&d.residual));
+                }
+                let scores: Vec<String> = d
+                    .candidates
+                    .iter()
+                    .take(4)
+                    .map(|c| format!("{}/{} {:.1}", c.mechanism, c.variant, c.score))
+                    .collect();
+                eprintln!("{m} seed {seed}: candidates {}", scores.join(", "));
+            }
             eprintln!(
                 "{m} seed {seed}: {:?} {cause} {:?} significant {significant:?} unexplained {:?} (truth {})",
                 d.verdict,
