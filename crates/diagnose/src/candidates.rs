@@ -76,7 +76,10 @@ pub struct Candidate {
     pub k: usize,
     /// Log-likelihood gain over the baseline.
     pub delta_ll: f64,
-    /// ΔBIC = −2 ΔLL + k ln n (negative is better).
+    /// BIC's price of the parameters: ln n per continuous one (n of the part it is fitted to), 2 ln m per
+    /// choice among m alternatives.
+    pub penalty: f64,
+    /// ΔBIC = −2 ΔLL + penalty (negative is better).
     pub score: f64,
     /// A fitted spectral line: (frequency (Hz), its log-ratio above the reference's).
     pub line: Option<(f64, f64)>,
@@ -211,6 +214,7 @@ fn cand(
         uncertainty: params.iter().filter(|(_, _, u)| u.is_finite()).map(|(n, _, u)| (n.to_string(), *u)).collect(),
         k,
         delta_ll,
+        penalty: 0.0,
         score: 0.0,
         line,
     }
@@ -420,13 +424,31 @@ pub fn fit_all(model: &Model<'_>, view: &View) -> Vec<Candidate> {
             out.push(c);
         }
     }
-    let ln_n = (view.observations().max(2) as f64).ln();
     for c in &mut out {
         c.delta_ll = c.delta_ll.max(0.0);
-        c.score = -2.0 * c.delta_ll + c.k as f64 * ln_n;
+        c.penalty = penalty(c, view, model);
+        c.score = -2.0 * c.delta_ll + c.penalty;
     }
     out.sort_by(|a, b| a.score.total_cmp(&b.score));
     out
+}
+
+/// BIC's price of a candidate's parameters: ln n per continuous parameter, with n the observations of
+/// the likelihood part that parameter is fitted to (the counted bars for the fill's, the Hall intervals
+/// for a pulse probability, the drive's 5-s blocks for a leakage: BIC's ln n comes from that part's
+/// curvature), and 2 ln m for a choice among m discrete alternatives (which bar, which magnet, which line
+/// of the spectrum), a uniform prior over them; no Laplace approximation applies to an index.
+fn penalty(c: &Candidate, view: &View, model: &Model<'_>) -> f64 {
+    let ln = |n: usize| (n.max(2) as f64).ln();
+    let bars = ln(view.bars.len());
+    match (c.mechanism, c.variant) {
+        ("defective_rake_bar", _) => bars + 2.0 * ln(model.rake_bars as usize),
+        ("hall_missing_magnet", _) => 2.0 * ln(model.magnets as usize),
+        ("hall_double_pulse", _) => ln(view.hall.intervals),
+        ("motor_leakage", _) => ln(view.leakage.map_or(2, |l| l.2)),
+        ("chain_vibration", "rig_vibration") => bars + 2.0 * ln(view.spectrum.as_ref().map_or(2, |s| s.freqs_hz.len())),
+        _ => c.k as f64 * bars,
+    }
 }
 
 fn material_has(model: &Model<'_>, name: &str) -> bool {

@@ -183,6 +183,35 @@ fn grouped_raw(
     (x2, (used.len() as u32).saturating_sub(1).max(1))
 }
 
+/// The largest squared z of one group's count sum against its expectation, on the same scale as
+/// [`grouped`]'s terms (expectations scaled to the total, the dispersion divided out).
+fn grouped_max_z2(
+    bars: &[Bar],
+    probs: &[[f64; CATEGORIES]],
+    group: impl Fn(usize, &Bar) -> usize,
+    groups: usize,
+) -> f64 {
+    let mut s = vec![0.0; groups];
+    let mut e = vec![0.0; groups];
+    let mut v = vec![0.0; groups];
+    for (i, (b, p)) in bars.iter().zip(probs).enumerate() {
+        let g = group(i, b).min(groups - 1);
+        let (m, var) = moments(p);
+        s[g] += f64::from(b.count.min(4));
+        e[g] += m;
+        v[g] += var;
+    }
+    let r = s.iter().sum::<f64>() / e.iter().sum::<f64>().max(1e-9);
+    // The group's residual against the others' (its share of the total is fixed by the scaling): variance
+    // r² V_g (1 − E_g/ΣE).
+    let et = e.iter().sum::<f64>().max(1e-9);
+    let d = dispersion(bars, probs);
+    (0..groups)
+        .filter(|&g| v[g] > 0.0 && e[g] > 0.0)
+        .map(|g| (s[g] - r * e[g]).powi(2) / (r * r * v[g] * (1.0 - e[g] / et)).max(1e-9) / d)
+        .fold(0.0, f64::max)
+}
+
 /// Pearson's dispersion of the counts about the model, floored at 1: Σ (c − μ)² / σ² / n. A count
 /// distribution wider than the model's (a mixture, extra misses) inflates every grouped statistic by this
 /// factor; the grouped tests divide it out (quasi-likelihood), so that they detect a pattern across groups
@@ -322,9 +351,21 @@ pub fn discrepancies(
     }
     let (x2, df) = pearson(&obs, &exp);
     out.push(Discrepancy::new("totals", x2, df, alpha));
-    // bar_index: count sums per bar on the chain.
-    let (x2, df) = grouped(bars, probs, |_, b| b.bar_index as usize, rake_bars.max(1) as usize);
-    out.push(Discrepancy::new("bar_index", x2, df, alpha));
+    // bar_index: count sums per bar on the chain, the chi-square over all bars (a pattern along the
+    // chain) and the largest single bar's z (one bad bar: the common fault, which the chi-square's 9
+    // degrees of freedom dilute), each Bonferroni-corrected, the smaller p doubled.
+    let g = rake_bars.max(1) as usize;
+    let (x2, df) = grouped(bars, probs, |_, b| b.bar_index as usize, g);
+    let z2 = grouped_max_z2(bars, probs, |_, b| b.bar_index as usize, g);
+    let p_chi = chi_square_sf(x2, df);
+    let p_one = (g as f64 * chi_square_sf(z2, 1)).min(1.0);
+    let p_bar = (2.0 * p_chi.min(p_one)).min(1.0);
+    let (stat, df) = if p_one < p_chi { (z2, 1) } else { (x2, df) };
+    out.push(Discrepancy {
+        p_value: p_bar,
+        significant: p_bar < alpha,
+        ..Discrepancy::new("bar_index", stat, df, alpha)
+    });
     // time: count sums in equal-count bins along the trial, and a linear trend of the residuals, against the
     // model's distributions not conditioned on the data (`marginal`), so that the expectation cannot follow
     // the data; their null distribution is the model's own (`time_null`: [`FillContext::time_null`]), whose

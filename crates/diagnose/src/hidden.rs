@@ -34,6 +34,19 @@ impl Default for TruthRun {
     }
 }
 
+impl TruthRun {
+    /// The run a hidden `mechanism` is tested with: the default, but 600 s for a defective rake bar, whose
+    /// information is in one bar of ten (its height loss to ±25 % needs about 250 of its bars: the
+    /// calibrated effect, −0.93 per cm on the count's linear predictor, gives a standard error near 1.3 mm
+    /// from them).
+    pub fn for_mechanism(mechanism: &str) -> Self {
+        match mechanism {
+            "defective_rake_bar" => Self { duration_s: 600.0, ..Self::default() },
+            _ => Self::default(),
+        }
+    }
+}
+
 /// A trial "measured" on a twin with `hidden` switched on (the surrogate fidelity, the drive, Hall sensor with
 /// its jitter, the built-in controller), with miscounted bars, written as a measured trial whose
 /// provenance says nothing of the mechanism.

@@ -32,7 +32,7 @@ pub fn separating_data(a: &str, b: &str) -> String {
 
 fn candidate_json(c: &Candidate) -> Value {
     json!({"mechanism": c.mechanism, "variant": c.variant, "score": c.score, "delta_log_likelihood": c.delta_ll,
-           "parameters": c.parameters, "uncertainty": c.uncertainty, "free_parameters": c.k})
+           "parameters": c.parameters, "uncertainty": c.uncertainty, "free_parameters": c.k, "penalty": c.penalty})
 }
 
 /// `diagnosis.json`.

@@ -18,7 +18,8 @@ fn setup() -> (SimSetup, SurrogateFile) {
 fn run(hidden: Extensions, seed: u64) -> Diagnosis {
     let (s, f) = setup();
     let t0 = std::time::Instant::now();
-    let trial = truth_trial(&s, &hidden, &TruthRun { seed, ..TruthRun::default() }).unwrap();
+    let name = hidden.active().first().copied().unwrap_or("none");
+    let trial = truth_trial(&s, &hidden, &TruthRun { seed, ..TruthRun::for_mechanism(name) }).unwrap();
     let d = diagnose_trial(&trial, &s, &f, &Options::default()).unwrap();
     eprintln!("{:?} in {:.1} s", d.verdict, t0.elapsed().as_secs_f64());
     for x in &d.discrepancies {

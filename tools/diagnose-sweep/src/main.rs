@@ -45,7 +45,7 @@ fn main() {
         let (mut hit, mut named, mut amb_ok, mut amb, mut unex, mut none, mut other) = (0, 0, 0, 0, 0, 0, 0);
         for seed in 1..=seeds {
             let truth = draw_case(m, seed).expect("a catalogue name");
-            let run = TruthRun { seed: 100 * seed + 7, ..TruthRun::default() };
+            let run = TruthRun { seed: 100 * seed + 7, ..TruthRun::for_mechanism(m) };
             let d = match truth_trial(&setup, &truth, &run)
                 .and_then(|t| diagnose_trial(&t, &setup, &surrogate, &Options::default()))
             {
