@@ -114,9 +114,16 @@ impl Reference {
         let mut powers: Vec<Vec<f64>> = Vec::new();
         let mut freqs = Vec::new();
         let mut leaks = Vec::new();
-        for r in 0..runs {
-            let trial = setup.simulate(obs, ext, seed0 + r as u64)?;
-            let o = Observed::from_trial(&trial, teeth, pitch, magnets);
+        // The runs are independent (each its own seed): in parallel, reduced in seed order, so the result
+        // is the same for any thread count.
+        use rayon::prelude::*;
+        let observed: Vec<Observed> = (0..runs)
+            .into_par_iter()
+            .map(|r| {
+                setup.simulate(obs, ext, seed0 + r as u64).map(|t| Observed::from_trial(&t, teeth, pitch, magnets))
+            })
+            .collect::<Result<_, _>>()?;
+        for o in observed {
             halls.push(hall_stats(&o));
             if let Some(d) = &o.drive {
                 let s = Spectrum::welch(&d.pressure_pa, d.dt_s);
