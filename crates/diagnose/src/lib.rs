@@ -382,8 +382,18 @@ pub fn diagnose_trial(
     // the pressure clips), so the extended twin's line power against the data's rescales the fill's estimate,
     // a few times on two runs each, until it settles within 2 %.
     if best.variant == "rig_vibration" {
+        // Start from the fill's estimate where it is within the ripple's linear range, else from 1 mm: a
+        // tiny start gives the probe no line above the floor to scale from (a DEM trial whose fill the
+        // surrogate misreads, say).
+        if let Some(cv) = best.ext.chain_vibration.clone()
+            && !(0.0003..=0.003).contains(&cv.amplitude_m)
+            && view.spectrum.is_some()
+        {
+            best.ext.chain_vibration =
+                Some(canetwin_meter::extensions::ChainVibration { amplitude_m: 0.001, ..cv.clone() });
+        }
         let mut probe = Reference::of_extension(setup, &obs, &best.ext, 2, opts.seed)?;
-        for _ in 0..4 {
+        for _ in 0..6 {
             let (Some(s), Some(cv)) = (&view.spectrum, best.ext.chain_vibration.clone()) else { break };
             let Some(j) = s.bin_of(cv.frequency_hz) else { break };
             let excess = probe.mean_ln_power_at(s.freqs_hz[j]).map_or(0.0, |lp| s.power[j].max(1e-300).ln() - lp);
