@@ -91,6 +91,9 @@ pub fn run(a: Args) -> Result<()> {
     if !d.unexplained.is_empty() {
         println!("unexplained along: {}", d.unexplained.join(", "));
     }
+    if let Some(t) = d.observed.stopped_at_s {
+        println!("the chain stopped for good at t = {t:.1} s (a stall); only the data before it were diagnosed");
+    }
     println!("written to {} ({:.1} s)", a.out.display(), t0.elapsed().as_secs_f64());
     Ok(())
 }

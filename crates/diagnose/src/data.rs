@@ -66,6 +66,26 @@ pub struct Observed {
     pub end_s: f64,
     /// Revolutions of the drive wheel since the trial's start, against time: (s, revolutions).
     pub wheel_revs: Vec<(f64, f64)>,
+    /// When the chain stopped for good before the log ended (s): a stall (a jam against the relief
+    /// valve, the controller's stall protection). The data end there: the drive and Hall statistics and
+    /// the baseline's runs cover the running part only.
+    pub stopped_at_s: Option<f64>,
+}
+
+/// Below this wheel speed (rpm) the chain counts as stopped.
+pub const STOPPED_RPM: f64 = 1.0;
+/// A stop counts as a stall when the log runs on this long after it (s).
+pub const STALL_MIN_S: f64 = 2.0;
+/// Drive samples this long before a stall are left out: the jam's build-up is not steady running (s).
+pub const STALL_MARGIN_S: f64 = 1.0;
+
+/// When the wheel stopped for good (speed below [`STOPPED_RPM`] from then to the end of `speed_t`, at
+/// least [`STALL_MIN_S`] before the end), after `after_s`.
+fn stopped_at(speed_t: &[(f64, f64)], after_s: f64) -> Option<f64> {
+    let end = speed_t.last()?.0;
+    let i = speed_t.iter().rposition(|&(_, v)| v.abs() >= STOPPED_RPM)?;
+    let t = speed_t.get(i + 1)?.0;
+    (t > after_s && end - t >= STALL_MIN_S).then_some(t)
 }
 
 /// Samples of the first seconds after the chain starts are left out of the drive and Hall statistics
@@ -136,11 +156,14 @@ impl Observed {
                 b
             })
             .collect();
-        let hall_s: Vec<f64> = trial.hall.as_ref().map(|h| h.iter().map(|r| r.t_s).collect()).unwrap_or_default();
+        let stopped_at_s = if trial.drive.is_some() { stopped_at(&speed_t, start + SETTLE_S) } else { None };
+        let until = stopped_at_s.map_or(f64::INFINITY, |t| t - STALL_MARGIN_S);
+        let hall_s: Vec<f64> =
+            trial.hall.as_ref().map(|h| h.iter().map(|r| r.t_s).filter(|&t| t < until).collect()).unwrap_or_default();
         let drive = trial.drive.as_ref().and_then(|d| {
             let rows: Vec<_> = d
                 .iter()
-                .filter(|r| r.t_s >= start + SETTLE_S)
+                .filter(|r| r.t_s >= start + SETTLE_S && r.t_s < until)
                 .filter_map(|r| Some((r.t_s, r.pressure_pa?, r.valve_command?, r.true_rpm.or(r.estimated_rpm)?)))
                 .collect();
             if rows.len() < 64 {
@@ -162,7 +185,8 @@ impl Observed {
             .into_iter()
             .chain(hall_s.last().copied())
             .chain(trial.drive.as_ref().and_then(|d| d.last().map(|r| r.t_s)))
-            .fold(start, f64::max);
+            .fold(start, f64::max)
+            .min(stopped_at_s.unwrap_or(f64::INFINITY));
         Self {
             angle_deg: m.device.chain_angle_deg,
             rake_bars: m.device.rake_bars_on_chain,
@@ -177,6 +201,7 @@ impl Observed {
             drive,
             end_s,
             wheel_revs: revs,
+            stopped_at_s,
         }
     }
 
@@ -214,4 +239,27 @@ pub fn interpolate(s: &[(f64, f64)], t: f64) -> Option<f64> {
     let (a, b) = (s[i - 1], s[i]);
     let w = if b.0 > a.0 { (t - a.0) / (b.0 - a.0) } else { 1.0 };
     Some(a.1 + w * (b.1 - a.1))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_stall_is_the_last_stop_with_the_log_running_on() {
+        // Runs at 90 rpm, stops at 10 s, the log goes on to 20 s.
+        let s: Vec<(f64, f64)> =
+            (0..=200).map(|i| i as f64 * 0.1).map(|t| (t, if t < 10.0 { 90.0 } else { 0.0 })).collect();
+        let t = stopped_at(&s, 3.0).unwrap();
+        assert!((t - 10.0).abs() < 0.11, "{t}");
+        // A stop at the very end (the run's own end) or a pause it recovers from is not a stall.
+        let end: Vec<(f64, f64)> = (0..=200).map(|i| (i as f64 * 0.1, if i < 195 { 90.0 } else { 0.0 })).collect();
+        assert_eq!(stopped_at(&end, 3.0), None);
+        let pause: Vec<(f64, f64)> =
+            (0..=200).map(|i| (i as f64 * 0.1, if (80..120).contains(&i) { 0.0 } else { 90.0 })).collect();
+        assert_eq!(stopped_at(&pause, 3.0), None);
+        // Never running: not a stall after the settling time either.
+        let never: Vec<(f64, f64)> = (0..=200).map(|i| (i as f64 * 0.1, 0.0)).collect();
+        assert_eq!(stopped_at(&never, 3.0), None);
+    }
 }

@@ -48,6 +48,8 @@ pub const FAMILY_ALPHA: f64 = 0.05;
 pub const STRONG_BIC: f64 = -6.0;
 /// Runner-up within this ΔBIC of the best: `ambiguous` (`spec/diagnosis.md`).
 pub const AMBIGUOUS_BIC: f64 = 2.0;
+/// The dimensions of the counts themselves (the rest are the drive's and the Hall sensor's).
+pub const FILL_DIMENSIONS: [&str; 4] = ["totals", "bar_index", "time", "sprocket_phase"];
 /// Seed of the `time` test's parametric bootstrap (fixed: the same data give the same p-value).
 pub const TIME_NULL_SEED: u64 = 0x71AE;
 
@@ -370,49 +372,30 @@ pub fn diagnose_trial(
     if significant.is_empty() {
         return Ok(d);
     }
-    let Some(mut best) = candidates.first().filter(|c| c.score < STRONG_BIC).cloned() else {
+    // A rig vibration that leads is refined from its pressure line and scored again at the refined
+    // amplitude: the fill must agree with the line it claims (a line of another origin, with no fill effect
+    // to match, loses its lead).
+    let mut candidates = candidates;
+    if candidates.first().is_some_and(|c| c.variant == "rig_vibration") {
+        let before = candidates[0].clone();
+        let mut c = before.clone();
+        refine_rig_vibration(setup, &obs, &view, &mut c, opts)?;
+        let fill_ll = |e: &Extensions| fill::log_likelihood(&view.bars, &model.fill.all_probabilities(&view.bars, e));
+        let line_gain = before.delta_ll - (fill_ll(&before.ext) - fill_ll(&base)).max(0.0);
+        c.delta_ll = (fill_ll(&c.ext) - fill_ll(&base) + line_gain).max(0.0);
+        c.score = -2.0 * c.delta_ll + c.penalty;
+        candidates[0] = c;
+        candidates.sort_by(|a, b| a.score.total_cmp(&b.score));
+        d.candidates = candidates.clone();
+    }
+    let Some(best) = candidates.first().filter(|c| c.score < STRONG_BIC).cloned() else {
         d.verdict = Verdict::UnexplainedDiscrepancy;
         d.unexplained = significant;
         return Ok(d);
     };
     // The residual check: the counts under the fitted extension, the drive and sensor data against runs
     // of the extended twin itself.
-    let mut ext_reference = Reference::of_extension(setup, &obs, &best.ext, opts.runs, opts.seed)?;
-    // A rig vibration's amplitude from its line in the pressure: the ripple grows with it (linearly until
-    // the pressure clips), so the extended twin's line power against the data's rescales the fill's estimate,
-    // a few times on two runs each, until it settles within 2 %.
-    if best.variant == "rig_vibration" {
-        // Start from the fill's estimate where it is within the ripple's linear range, else from 1 mm: a
-        // tiny start gives the probe no line above the floor to scale from (a DEM trial whose fill the
-        // surrogate misreads, say).
-        if let Some(cv) = best.ext.chain_vibration.clone()
-            && !(0.0003..=0.003).contains(&cv.amplitude_m)
-            && view.spectrum.is_some()
-        {
-            best.ext.chain_vibration =
-                Some(canetwin_meter::extensions::ChainVibration { amplitude_m: 0.001, ..cv.clone() });
-        }
-        let mut probe = Reference::of_extension(setup, &obs, &best.ext, 2, opts.seed)?;
-        for _ in 0..6 {
-            let (Some(s), Some(cv)) = (&view.spectrum, best.ext.chain_vibration.clone()) else { break };
-            let Some(j) = s.bin_of(cv.frequency_hz) else { break };
-            let excess = probe.mean_ln_power_at(s.freqs_hz[j]).map_or(0.0, |lp| s.power[j].max(1e-300).ln() - lp);
-            let amp = (cv.amplitude_m * (0.5 * excess).exp()).min(0.02);
-            if !(amp.is_finite() && amp > 0.0) {
-                break;
-            }
-            best.ext.chain_vibration =
-                Some(canetwin_meter::extensions::ChainVibration { amplitude_m: amp, ..cv.clone() });
-            best.parameters.insert("amplitude_m".into(), amp);
-            best.parameters
-                .insert("acceleration_g".into(), canetwin_meter::extensions::vibration_g(amp, cv.frequency_hz));
-            if (amp / cv.amplitude_m).ln().abs() < 0.02 {
-                break;
-            }
-            probe = Reference::of_extension(setup, &obs, &best.ext, 2, opts.seed)?;
-        }
-        ext_reference = Reference::of_extension(setup, &obs, &best.ext, opts.runs, opts.seed)?;
-    }
+    let ext_reference = Reference::of_extension(setup, &obs, &best.ext, opts.runs, opts.seed)?;
     let ext_model = crate::model(setup, surrogate, &obs, &ext_reference);
     let line = best.ext.chain_vibration.as_ref().and_then(|c| {
         if c.amplitude_m > 0.0 {
@@ -432,9 +415,15 @@ pub fn diagnose_trial(
             // Still significant, outside the mechanism's own signature (the catalogue's): something the
             // mechanism does not explain. Within its signature the score decides; what remains there after
             // the fit is the parameters' precision (a strong vibration's exact ripple, the Hall intervals it
-            // shakes), reported in `residual` but not held against the cause.
+            // shakes), reported in `residual` but not held against the cause. The counts' own dimensions
+            // are fitted directly, though: there the fit must take at least half the evidence away (−ln p
+            // halved), or a cause that leaves the counts as wrong as the baseline did (a spectral line
+            // fitted with no effect on the counts) would pass for their explanation.
             let own = signature(best.mechanism).contains(&r.dimension);
-            r.significant && significant.contains(&r.dimension) && !own
+            let counts = FILL_DIMENSIONS.contains(&r.dimension);
+            let before = d.discrepancies.iter().find(|x| x.dimension == r.dimension).map_or(1.0, |x| x.p_value);
+            let explained = !counts || -r.p_value.max(1e-300).ln() < 0.5 * -before.max(1e-300).ln();
+            r.significant && significant.contains(&r.dimension) && !(own && explained)
         })
         .map(|r| r.dimension)
         .collect();
@@ -460,6 +449,49 @@ pub fn diagnose_trial(
     }
     d.verdict = Verdict::CauseFound;
     Ok(d)
+}
+
+/// A rig vibration's amplitude from its line in the pressure: the ripple grows with it (linearly until
+/// the pressure clips), so the extended twin's line power against the data's rescales the estimate, a few
+/// times on two runs each, until it settles within 2 %.
+fn refine_rig_vibration(
+    setup: &SimSetup,
+    obs: &Observed,
+    view: &View,
+    best: &mut Candidate,
+    opts: &Options,
+) -> Result<(), DiagnoseError> {
+    // Start from the fill's estimate where it is within the ripple's linear range, else from 1 mm: a
+    // tiny start gives the probe no line above the floor to scale from (a DEM trial whose fill the
+    // surrogate misreads, say).
+    if let Some(cv) = best.ext.chain_vibration.clone()
+        && !(0.0003..=0.003).contains(&cv.amplitude_m)
+        && view.spectrum.is_some()
+    {
+        best.ext.chain_vibration =
+            Some(canetwin_meter::extensions::ChainVibration { amplitude_m: 0.001, ..cv.clone() });
+        best.parameters.insert("amplitude_m".into(), 0.001);
+        best.parameters
+            .insert("acceleration_g".into(), canetwin_meter::extensions::vibration_g(0.001, cv.frequency_hz));
+    }
+    let mut probe = Reference::of_extension(setup, obs, &best.ext, 2, opts.seed)?;
+    for _ in 0..6 {
+        let (Some(s), Some(cv)) = (&view.spectrum, best.ext.chain_vibration.clone()) else { break };
+        let Some(j) = s.bin_of(cv.frequency_hz) else { break };
+        let excess = probe.mean_ln_power_at(s.freqs_hz[j]).map_or(0.0, |lp| s.power[j].max(1e-300).ln() - lp);
+        let amp = (cv.amplitude_m * (0.5 * excess).exp()).min(0.02);
+        if !(amp.is_finite() && amp > 0.0) {
+            break;
+        }
+        best.ext.chain_vibration = Some(canetwin_meter::extensions::ChainVibration { amplitude_m: amp, ..cv.clone() });
+        best.parameters.insert("amplitude_m".into(), amp);
+        best.parameters.insert("acceleration_g".into(), canetwin_meter::extensions::vibration_g(amp, cv.frequency_hz));
+        if (amp / cv.amplitude_m).ln().abs() < 0.02 {
+            break;
+        }
+        probe = Reference::of_extension(setup, obs, &best.ext, 2, opts.seed)?;
+    }
+    Ok(())
 }
 
 /// Fits `best`'s mechanism and variant on each half of the trial and scores it on the other.

@@ -56,6 +56,7 @@ pub fn to_json(d: &Diagnosis, extension_file: Option<&str>) -> Value {
         "extension": cause.and(extension_file),
         "gain": d.gain.as_ref().filter(|_| cause.is_some()),
         "bars": d.observed.bars.len(),
+        "chain_stopped_at_s": d.observed.stopped_at_s,
         "hall_intervals": crate::signals::hall_stats(&d.observed).intervals,
         "baseline_runs": d.reference.runs,
     })
@@ -90,6 +91,14 @@ pub fn to_markdown(d: &Diagnosis, trial_name: &str, plots: &[String]) -> String 
         o.billets,
         d.reference.runs
     );
+    if let Some(t) = o.stopped_at_s {
+        let _ = writeln!(
+            s,
+            "**The chain stopped for good at t = {t:.1} s** (a stall: a jam against the relief valve or the \
+             controller's stall protection) while the log ran on; only the data before it are diagnosed, and a \
+             stall itself is outside the catalogue.\n"
+        );
+    }
     let _ = writeln!(s, "## 1. What the baseline gets wrong\n");
     let _ = writeln!(s, "| dimension | statistic | df | p-value | significant |\n|---|---|---|---|---|");
     for x in &d.discrepancies {
