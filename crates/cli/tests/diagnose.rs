@@ -128,3 +128,56 @@ fn bad_trial_folders_and_flags_fail_cleanly() {
         .unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--runs"));
 }
+
+/// Keeps the rows of a CSV file whose first column (time, s) is below `t_s`, or changes them with `edit`.
+fn edit_csv(path: &Path, t_s: f64, edit: Option<&dyn Fn(&[&str], &mut Vec<String>)>) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let mut out = vec![header.join(",")];
+    for l in lines {
+        let mut cells: Vec<String> = l.split(',').map(str::to_string).collect();
+        if cells[0].parse::<f64>().unwrap() < t_s {
+            out.push(l.to_string());
+        } else if let Some(e) = edit {
+            e(&header, &mut cells);
+            out.push(cells.join(","));
+        }
+    }
+    std::fs::write(path, out.join("\n") + "\n").unwrap();
+}
+
+#[test]
+fn a_stalled_chain_is_reported_and_only_the_running_part_diagnosed() {
+    let d = tmp("stall");
+    let trial = d.join("trial");
+    twin_trial(&trial, &["--duration", "60"]);
+    // The chain stops for good at 40 s while the drive log runs on: no bars, no Hall edges after it.
+    edit_csv(&trial.join("fills.csv"), 40.0, None);
+    edit_csv(&trial.join("hall.csv"), 40.0, None);
+    let stop = |h: &[&str], c: &mut Vec<String>| {
+        for (i, name) in h.iter().enumerate() {
+            if ["estimated_rpm", "true_rpm", "pressure_pa", "valve_command", "chain_speed_mps"].contains(name) {
+                c[i] = "0".into();
+            }
+        }
+    };
+    edit_csv(&trial.join("drive.csv"), 40.0, Some(&stop));
+    let out = d.join("diag");
+    let o = diagnose(&trial, &out);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("diagnosis.json")).unwrap()).unwrap();
+    let t = j["chain_stopped_at_s"].as_f64().unwrap_or_else(|| panic!("no stall found: {j:#}"));
+    assert!((39.9..40.2).contains(&t), "stopped at {t}");
+    assert!(String::from_utf8_lossy(&o.stdout).contains("stopped for good"));
+    assert!(std::fs::read_to_string(out.join("report.md")).unwrap().contains("The chain stopped for good"));
+    // The unchanged trial has no stall.
+    let clean = d.join("clean");
+    twin_trial(&clean, &["--duration", "30"]);
+    let o = diagnose(&clean, &d.join("diag2"));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("diag2").join("diagnosis.json")).unwrap()).unwrap();
+    assert!(j["chain_stopped_at_s"].is_null(), "{}", j["chain_stopped_at_s"]);
+}
