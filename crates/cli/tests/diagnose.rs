@@ -129,8 +129,11 @@ fn bad_trial_folders_and_flags_fail_cleanly() {
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--runs"));
 }
 
+/// Changes one CSV row in place, given the header.
+type RowEdit<'a> = &'a dyn Fn(&[&str], &mut Vec<String>);
+
 /// Keeps the rows of a CSV file whose first column (time, s) is below `t_s`, or changes them with `edit`.
-fn edit_csv(path: &Path, t_s: f64, edit: Option<&dyn Fn(&[&str], &mut Vec<String>)>) {
+fn edit_csv(path: &Path, t_s: f64, edit: Option<RowEdit<'_>>) {
     let text = std::fs::read_to_string(path).unwrap();
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
