@@ -161,22 +161,34 @@ fn grouped(
     (x2 / dispersion(bars, probs), df)
 }
 
+/// Per group: the (4-capped) counts' sum, its expectation and its variance under the probabilities.
+struct GroupSums {
+    s: Vec<f64>,
+    e: Vec<f64>,
+    v: Vec<f64>,
+}
+
+impl GroupSums {
+    fn of(bars: &[Bar], probs: &[[f64; CATEGORIES]], group: impl Fn(usize, &Bar) -> usize, groups: usize) -> Self {
+        let mut out = Self { s: vec![0.0; groups], e: vec![0.0; groups], v: vec![0.0; groups] };
+        for (i, (b, p)) in bars.iter().zip(probs).enumerate() {
+            let g = group(i, b).min(groups - 1);
+            let (m, var) = moments(p);
+            out.s[g] += f64::from(b.count.min(4));
+            out.e[g] += m;
+            out.v[g] += var;
+        }
+        out
+    }
+}
+
 fn grouped_raw(
     bars: &[Bar],
     probs: &[[f64; CATEGORIES]],
     group: impl Fn(usize, &Bar) -> usize,
     groups: usize,
 ) -> (f64, u32) {
-    let mut s = vec![0.0; groups];
-    let mut e = vec![0.0; groups];
-    let mut v = vec![0.0; groups];
-    for (i, (b, p)) in bars.iter().zip(probs).enumerate() {
-        let g = group(i, b).min(groups - 1);
-        let (m, var) = moments(p);
-        s[g] += f64::from(b.count.min(4));
-        e[g] += m;
-        v[g] += var;
-    }
+    let GroupSums { s, e, v } = GroupSums::of(bars, probs, group, groups);
     let r = s.iter().sum::<f64>() / e.iter().sum::<f64>().max(1e-9);
     let used: Vec<usize> = (0..groups).filter(|&g| v[g] > 0.0 && e[g] > 0.0).collect();
     let x2: f64 = used.iter().map(|&g| (s[g] - r * e[g]).powi(2) / (r * r * v[g]).max(1e-9)).sum();
@@ -191,16 +203,7 @@ fn grouped_max_z2(
     group: impl Fn(usize, &Bar) -> usize,
     groups: usize,
 ) -> f64 {
-    let mut s = vec![0.0; groups];
-    let mut e = vec![0.0; groups];
-    let mut v = vec![0.0; groups];
-    for (i, (b, p)) in bars.iter().zip(probs).enumerate() {
-        let g = group(i, b).min(groups - 1);
-        let (m, var) = moments(p);
-        s[g] += f64::from(b.count.min(4));
-        e[g] += m;
-        v[g] += var;
-    }
+    let GroupSums { s, e, v } = GroupSums::of(bars, probs, group, groups);
     let r = s.iter().sum::<f64>() / e.iter().sum::<f64>().max(1e-9);
     // The group's residual against the others' (its share of the total is fixed by the scaling): variance
     // r² V_g (1 − E_g/ΣE).
