@@ -381,8 +381,9 @@ pub fn diagnose_trial(
         let mut c = before.clone();
         refine_rig_vibration(setup, &obs, &view, &mut c, opts)?;
         let fill_ll = |e: &Extensions| fill::log_likelihood(&view.bars, &model.fill.all_probabilities(&view.bars, e));
-        let line_gain = before.delta_ll - (fill_ll(&before.ext) - fill_ll(&base)).max(0.0);
-        c.delta_ll = (fill_ll(&c.ext) - fill_ll(&base) + line_gain).max(0.0);
+        let base_ll = fill::log_likelihood(&view.bars, &d.probabilities.0);
+        let line_gain = before.delta_ll - (fill_ll(&before.ext) - base_ll).max(0.0);
+        c.delta_ll = (fill_ll(&c.ext) - base_ll + line_gain).max(0.0);
         c.score = -2.0 * c.delta_ll + c.penalty;
         candidates[0] = c;
         candidates.sort_by(|a, b| a.score.total_cmp(&b.score));

@@ -176,12 +176,7 @@ impl Reference {
             leakage,
             jitter_ln_var: {
                 let l: Vec<f64> = jit.iter().filter(|j| **j > 0.0).map(|j| (j * j).ln()).collect();
-                if l.len() < 2 {
-                    0.0
-                } else {
-                    let m = l.iter().sum::<f64>() / l.len() as f64;
-                    l.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (l.len() - 1) as f64
-                }
+                if l.len() < 2 { 0.0 } else { canetwin_meter::stats::sample_sd(&l).powi(2) }
             },
         })
     }
@@ -191,57 +186,44 @@ impl Reference {
     /// noise (1/M_eff on the log scale) and the reference runs' spread (at least that noise), inflated for
     /// the finite number of runs. 0 without a reference.
     pub fn spectral_z(&self, s: &Spectrum, j: usize, extra_ln: f64) -> f64 {
-        let Some(r) = &self.spectrum else { return 0.0 };
-        let f = s.freqs_hz[j];
-        let Some(i) =
-            (0..r.freqs_hz.len()).min_by(|&a, &b| (r.freqs_hz[a] - f).abs().total_cmp(&(r.freqs_hz[b] - f).abs()))
-        else {
-            return 0.0;
-        };
-        let m = s.effective_segments().max(1.0);
-        let noise = 1.0 / m;
-        let spread = r.sd_ln[i].powi(2).max(noise);
-        let var = noise + spread * (1.0 + 1.0 / self.runs.max(1) as f64);
-        let x = (s.power[j] / s.floor[j]).max(1e-12).ln();
-        (x - r.mean_ln[i] - extra_ln) / var.sqrt()
+        self.spectral_z_df(s, j, extra_ln).0
     }
 
     /// [`Self::spectral_z`] with its degrees of freedom (Welch–Satterthwaite): the reference runs' spread,
     /// where it exceeds the periodogram noise, is estimated from `runs − 1` degrees of freedom, so a bin's
     /// z follows Student's t rather than the normal; infinite where the noise alone sets the variance.
     pub fn spectral_z_df(&self, s: &Spectrum, j: usize, extra_ln: f64) -> (f64, f64) {
-        let z = self.spectral_z(s, j, extra_ln);
-        let Some(r) = &self.spectrum else { return (z, f64::INFINITY) };
-        let f = s.freqs_hz[j];
-        let Some(i) =
-            (0..r.freqs_hz.len()).min_by(|&a, &b| (r.freqs_hz[a] - f).abs().total_cmp(&(r.freqs_hz[b] - f).abs()))
-        else {
-            return (z, f64::INFINITY);
-        };
+        let Some((r, i)) = self.nearest_bin(s.freqs_hz[j]) else { return (0.0, f64::INFINITY) };
         let noise = 1.0 / s.effective_segments().max(1.0);
         let sd2 = r.sd_ln[i].powi(2);
-        let k = 1.0 + 1.0 / self.runs.max(1) as f64;
-        if sd2 <= noise || self.runs < 2 {
-            return (z, f64::INFINITY);
-        }
-        let var = noise + sd2 * k;
-        (z, var * var / ((sd2 * k).powi(2) / (self.runs - 1) as f64))
+        let spread = sd2.max(noise) * (1.0 + 1.0 / self.runs.max(1) as f64);
+        let var = noise + spread;
+        let x = (s.power[j] / s.floor[j]).max(1e-12).ln();
+        let z = (x - r.mean_ln[i] - extra_ln) / var.sqrt();
+        let df = if sd2 > noise && self.runs >= 2 {
+            var * var / (spread * spread / (self.runs - 1) as f64)
+        } else {
+            f64::INFINITY
+        };
+        (z, df)
+    }
+
+    /// The reference spectrum and its bin nearest `f_hz` (None without a reference).
+    fn nearest_bin(&self, f_hz: f64) -> Option<(&RefSpectrum, usize)> {
+        let r = self.spectrum.as_ref()?;
+        (0..r.freqs_hz.len())
+            .min_by(|&a, &b| (r.freqs_hz[a] - f_hz).abs().total_cmp(&(r.freqs_hz[b] - f_hz).abs()))
+            .map(|i| (r, i))
     }
 
     /// The reference's mean log power at `f_hz` (ln Pa²; None without a reference).
     pub fn mean_ln_power_at(&self, f_hz: f64) -> Option<f64> {
-        let r = self.spectrum.as_ref()?;
-        (0..r.freqs_hz.len())
-            .min_by(|&a, &b| (r.freqs_hz[a] - f_hz).abs().total_cmp(&(r.freqs_hz[b] - f_hz).abs()))
-            .map(|i| r.mean_ln_power[i])
+        self.nearest_bin(f_hz).map(|(r, i)| r.mean_ln_power[i])
     }
 
     /// The reference's mean log line ratio at `f_hz` (0 without a reference).
     pub fn mean_ln_at(&self, f_hz: f64) -> f64 {
-        let Some(r) = &self.spectrum else { return 0.0 };
-        (0..r.freqs_hz.len())
-            .min_by(|&a, &b| (r.freqs_hz[a] - f_hz).abs().total_cmp(&(r.freqs_hz[b] - f_hz).abs()))
-            .map_or(0.0, |i| r.mean_ln[i])
+        self.nearest_bin(f_hz).map_or(0.0, |(r, i)| r.mean_ln[i])
     }
 }
 
