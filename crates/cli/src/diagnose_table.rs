@@ -24,7 +24,7 @@ const DEM_RUNS: u64 = 3;
 
 /// The paper's condition: 200 billets, the chain at the uniform speed, the box emptying (no feed).
 fn surrogate_sq(s: &SimSetup, surrogate: &SurrogateFile, angle: f64, ext: &Extensions) -> Result<SimSq, DiagnoseError> {
-    let (mut singles, mut bars) = (0usize, 0usize);
+    let (mut sq, mut bars) = (0.0, 0usize);
     for seed in 1..=SURROGATE_RUNS {
         let mut twin = s.twin.clone();
         twin.config.twin.fidelity = Fidelity::Surrogate;
@@ -38,10 +38,11 @@ fn surrogate_sq(s: &SimSetup, surrogate: &SurrogateFile, angle: f64, ext: &Exten
         let p = Prepared::new(twin, meter, None).map_err(|e| DiagnoseError::Simulation(e.to_string()))?;
         let mut c = p.builtin_controller();
         let o = p.run(&mut c, &mut NoSink).map_err(|e| DiagnoseError::Simulation(e.to_string()))?;
-        singles += o.fills.iter().filter(|f| f.count == 1).count();
+        sq += o.fills.iter().filter(|f| f.count == 1).count() as f64 / o.fills.len().max(1) as f64;
         bars += o.fills.len();
     }
-    Ok(SimSq { sq: singles as f64 / bars.max(1) as f64, bars_per_run: bars as f64 / SURROGATE_RUNS as f64 })
+    // The mean of the runs' Sq, as the paper's Sq is each experiment's rate averaged over its repeats.
+    Ok(SimSq { sq: sq / SURROGATE_RUNS as f64, bars_per_run: bars as f64 / SURROGATE_RUNS as f64 })
 }
 
 fn dem_sq(s: &SimSetup, angle: f64, ext: &Extensions) -> Result<SimSq, DiagnoseError> {
@@ -67,13 +68,14 @@ fn dem_sq(s: &SimSetup, angle: f64, ext: &Extensions) -> Result<SimSq, DiagnoseE
             .collect();
         hs.into_iter().map(|h| h.join().unwrap_or_else(|_| Err("a DEM run panicked".into()))).collect()
     });
-    let (mut singles, mut bars) = (0, 0);
+    let (mut sq, mut bars) = (0.0, 0);
     for r in out {
         let (a, b) = r.map_err(DiagnoseError::Simulation)?;
-        singles += a;
+        sq += a as f64 / b.max(1) as f64;
         bars += b;
     }
-    Ok(SimSq { sq: singles as f64 / bars.max(1) as f64, bars_per_run: bars as f64 / DEM_RUNS as f64 })
+    // The mean of the runs' Sq (each run one experiment, as the paper's repeats).
+    Ok(SimSq { sq: sq / DEM_RUNS as f64, bars_per_run: bars as f64 / DEM_RUNS as f64 })
 }
 
 fn cached<'a>(

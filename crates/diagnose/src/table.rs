@@ -12,10 +12,10 @@ use canetwin_meter::extensions::{
 use canetwin_trial::ConditionRow;
 use serde::Serialize;
 
-/// What a simulator gives for one angle and extension: pooled Sq (fraction) and bars counted per run.
+/// What a simulator gives for one angle and extension: Sq (fraction, the mean of the runs') and bars counted per run.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct SimSq {
-    /// Sq pooled over the runs.
+    /// Sq: the mean of the runs' Sq (fraction).
     pub sq: f64,
     /// Mean bars counted per run.
     pub bars_per_run: f64,
@@ -204,9 +204,10 @@ pub fn families(bar_height_m: f64, length_m: f64) -> Vec<Family> {
     ]
 }
 
-/// The families the DEM evaluates for a condition table (each DEM point is two seeded runs per angle, so
+/// The families the DEM evaluates for a condition table (each DEM point is three seeded runs per angle, so
 /// the grids are short): the billet length, the two friction coefficients, and the two vibrations, each
-/// from neutral to well past the size the catalogue's ranges give.
+/// from neutral to well past the size the catalogue's ranges give (the chain's vibration to 7 g: the paper's data
+/// put its best fit at the 4-g end of a shorter grid).
 pub fn dem_families(length_m: f64) -> Vec<Family> {
     let all = families(0.0, length_m);
     let pick = |variant: &str, grid: Vec<f64>| {
@@ -224,7 +225,7 @@ pub fn dem_families(length_m: f64) -> Vec<Family> {
         pick("length", vec![length_m, length_m + 0.01, length_m + 0.02]),
         pick("billet_steel_friction", vec![1.0, 1.4, 2.0]),
         pick("billet_billet_friction", vec![1.0, 1.4, 2.0]),
-        pick("rig_vibration_20hz", vec![0.0, 1.5, 4.0]),
+        pick("rig_vibration_20hz", vec![0.0, 1.5, 4.0, 7.0]),
         pick("base_excitation_20hz", vec![0.0, 1.5, 4.0]),
     ]
 }
