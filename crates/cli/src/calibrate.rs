@@ -9,7 +9,7 @@ use canetwin_meter::config::SeedFillingConfig;
 use canetwin_meter::stats::chi_square_sf;
 use canetwin_meter::surrogate::{
     BarForceModel, CALIBRATED_FEATURES, CATEGORIES, DesignPoint, FORMAT, FillInputs, FillModel, FitReport,
-    SurrogateFile,
+    LoadFluctuation, SurrogateFile,
 };
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
@@ -237,6 +237,11 @@ fn calibrate(a: &Args, base: &canetwin_meter::config::Loaded<SeedFillingConfig>)
     let (m0, _) = FillModel::fit(&without, &data).map_err(anyhow::Error::msg)?;
     let tail: Vec<f64> = data.iter().filter(|d| d.1 >= 4).map(|d| (d.1 - 4) as f64).collect();
     let tail_mean = if tail.is_empty() { 0.0 } else { tail.iter().sum::<f64>() / tail.len() as f64 };
+    // The load's mean by box level, and its fluctuation about that mean from each run's own series.
+    let mut bar_force = BarForceModel::fit(&force);
+    let residuals: Vec<Vec<f64>> =
+        results.iter().map(|r| r.2.iter().map(|&(n, f)| f - bar_force.force_n(n)).collect()).collect();
+    bar_force.fluctuation = LoadFluctuation::fit(&residuals, canetwin_meter::filling::SERIES_EVERY_S);
     let mut design: Vec<DesignPoint> = Vec::new();
     for r in &results {
         let (angle, rpm, seed) = r.0;
@@ -261,7 +266,7 @@ fn calibrate(a: &Args, base: &canetwin_meter::config::Loaded<SeedFillingConfig>)
             iterations,
         },
         model,
-        bar_force: BarForceModel::fit(&force),
+        bar_force,
         design,
         extensions: Default::default(),
     };
@@ -281,13 +286,17 @@ fn calibrate(a: &Args, base: &canetwin_meter::config::Loaded<SeedFillingConfig>)
     let df = CALIBRATED_FEATURES.iter().filter(|f| f.starts_with("prev")).count() as u32;
     println!(
         "calibrated from {} runs, {} bars in {:.0} s: log-likelihood {:.1}; the previous bar's count adds {:.1} \
-         (likelihood-ratio χ² = {lr:.1}, {df} df, p = {:.2e}); written to {}",
+         (likelihood-ratio χ² = {lr:.1}, {df} df, p = {:.2e}); the bars' load fluctuates by {:.2} N over {:.1} s \
+         plus {:.4} N²·s white; written to {}",
         results.len(),
         data.len(),
         t0.elapsed().as_secs_f64(),
         file.fit.log_likelihood,
         file.fit.log_likelihood - file.fit.log_likelihood_without_prev,
         chi_square_sf(lr.max(0.0), df),
+        file.bar_force.fluctuation.sd_n,
+        file.bar_force.fluctuation.tau_s,
+        file.bar_force.fluctuation.white_n2_s,
         a.out.display()
     );
     Ok(())

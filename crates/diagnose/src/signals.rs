@@ -2,7 +2,7 @@
 //! and the flow the motor does not turn into speed against the pressure (`speed_vs_load`).
 
 use crate::data::{DriveSeries, Observed, SETTLE_S, interpolate};
-use canetwin_meter::stats::gamma_q;
+use canetwin_meter::stats::{gamma_q, median};
 
 /// Interval ratio (to the local median) above which a Hall interval counts as long (a missing edge).
 pub const LONG_RATIO: f64 = 1.5;
@@ -26,15 +26,6 @@ pub struct HallStats {
     pub ratios: Vec<(f64, f64)>,
 }
 
-fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
-}
-
 /// Classifies the intervals between the Hall edges after the start-up: each against the median of the
 /// 2N + 1 intervals around it.
 pub fn hall_stats(obs: &Observed) -> HallStats {
@@ -52,7 +43,7 @@ pub fn hall_stats(obs: &Observed) -> HallStats {
         buf.clear();
         let (lo, hi) = (i.saturating_sub(w), (i + w + 1).min(d.len()));
         buf.extend_from_slice(&d[lo..hi]);
-        let m = median(&mut buf);
+        let m = median(&buf);
         let r = d[i] / m.max(1e-12);
         out.ratios.push((edges[i + 1], r));
         if r > LONG_RATIO {
@@ -67,9 +58,9 @@ pub fn hall_stats(obs: &Observed) -> HallStats {
             normal.push(r);
         }
     }
-    let med = median(&mut normal.clone());
-    let mut dev: Vec<f64> = normal.iter().map(|r| (r - med).abs()).collect();
-    out.jitter = 1.4826 * median(&mut dev);
+    let med = median(&normal);
+    let dev: Vec<f64> = normal.iter().map(|r| (r - med).abs()).collect();
+    out.jitter = 1.4826 * median(&dev);
     out
 }
 
@@ -149,11 +140,11 @@ impl Spectrum {
         }
         let floor = (0..power.len())
             .map(|j| {
-                let mut v: Vec<f64> = (j.saturating_sub(12)..(j + 13).min(power.len()))
+                let v: Vec<f64> = (j.saturating_sub(12)..(j + 13).min(power.len()))
                     .filter(|&i| i.abs_diff(j) > 2)
                     .map(|i| power[i])
                     .collect();
-                median(&mut v).max(1e-300)
+                median(&v).max(1e-300)
             })
             .collect();
         Self { freqs_hz: bins.iter().map(|&k| k as f64 * df).collect(), power, floor, segments }

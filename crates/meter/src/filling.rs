@@ -60,6 +60,9 @@ pub fn material_table(m: &crate::config::Materials, c: &crate::config::Contacts)
     (t, DeviceMaterials { billet, steel })
 }
 
+/// Interval of the box-level and bar-force series of a run (s).
+pub const SERIES_EVERY_S: Real = 0.1;
+
 /// The result of a seed-filling run.
 #[derive(Clone, Debug)]
 pub struct FillOutcome {
@@ -84,10 +87,10 @@ pub struct FillOutcome {
     /// When the counting window ended because fewer than `stop_remaining` billets were left in the box
     /// (s); `None` when it lasted to the end time.
     pub window_closed_s: Option<Real>,
-    /// Billets in the box over time: (t (s), count), every 0.1 s.
+    /// Billets in the box over time: (t (s), count), every [`SERIES_EVERY_S`].
     pub box_series: Vec<(Real, u32)>,
     /// The billets' force on the rake bars along the chain (N, all bars together, positive opposing the
-    /// motion), averaged over each 0.1 s: (t (s), billets in the box, mean force (N)).
+    /// motion), averaged over each [`SERIES_EVERY_S`]: (t (s), billets in the box, mean force (N)).
     pub bar_force_series: Vec<(Real, u32, Real)>,
 }
 
@@ -375,7 +378,7 @@ impl SeedFilling {
             self.box_series.push((t, self.box_remaining));
             let (sum, n) = std::mem::take(&mut self.force_acc);
             self.bar_force_series.push((t, self.box_remaining, if n > 0 { sum / n as Real } else { 0.0 }));
-            self.next_series_s += 0.1;
+            self.next_series_s += SERIES_EVERY_S;
         }
         let every = self.config.record.every_s;
         if every > 0.0 && t + 0.5 * dt >= self.next_record_s {

@@ -1,4 +1,4 @@
-//! Small statistics helpers: mean, sample standard deviation, least-squares line.
+//! Small statistics helpers: mean, sample standard deviation, median, least-squares line.
 
 use canetwin_dem::math::Real;
 
@@ -17,6 +17,17 @@ pub fn sample_sd(v: &[Real]) -> Real {
             (v.iter().map(|x| (x - m).powi(2)).sum::<Real>() / (n - 1) as Real).sqrt()
         }
     }
+}
+
+/// Median of the values (the mean of the middle two for an even count; NaN when empty).
+pub fn median(v: &[Real]) -> Real {
+    if v.is_empty() {
+        return Real::NAN;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(Real::total_cmp);
+    let n = s.len();
+    if n % 2 == 1 { s[n / 2] } else { 0.5 * (s[n / 2 - 1] + s[n / 2]) }
 }
 
 /// Least-squares line y = a + b x through the points: (a, b); `None` with fewer than 2 distinct x.

@@ -368,14 +368,123 @@ fn bfgs(x: &mut [f64], f: impl Fn(&[f64]) -> (f64, Vec<f64>), max_iter: usize) -
     Ok(max_iter)
 }
 
-/// The mean force of the billets on the rake bars along the chain (N, all bars together), as a function
+/// The force of the billets on the rake bars along the chain (N, all bars together). Its mean is a function
 /// of the billets in the box: F = a + b · (n / 200) + c · (n / 200)², fitted by least squares to the DEM's
-/// 0.1-s averages while the chain runs. The drive sees it as load.
+/// 0.1-s averages while the chain runs. About it the load fluctuates (billets caught, dragged and released by
+/// the bars): [`LoadFluctuation`], fitted to the same averages. The drive sees both as load.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BarForceModel {
     /// Coefficients a, b, c (N).
     pub coefficients: [f64; 3],
+    /// The fluctuation about the mean (absent in files calibrated before it: none).
+    #[serde(default, skip_serializing_if = "LoadFluctuation::is_none")]
+    pub fluctuation: LoadFluctuation,
+}
+
+/// The bars' load fluctuation about its mean: a slow part, a stationary Ornstein–Uhlenbeck process x with
+/// dx = −x/τ dt + σ √(2/τ) dW (standard deviation σ, autocorrelation e^(−|t|/τ)), plus a fast part white
+/// over the model's step (the contacts' chatter, correlated over about a millisecond in the DEM) of
+/// intensity q: its mean over a window T has variance q/T.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LoadFluctuation {
+    /// The slow part's standard deviation σ (N).
+    pub sd_n: f64,
+    /// The slow part's correlation time τ (s).
+    pub tau_s: f64,
+    /// The fast part's intensity q (N²·s).
+    pub white_n2_s: f64,
+}
+
+/// Lags of window means the slow part is fitted over (at 0.1-s windows: 0.1–3 s).
+const FLUCTUATION_LAGS: usize = 30;
+
+/// For a stationary OU process of unit variance and correlation time τ, with x = T/τ: the variance of its
+/// mean over a window T, and the covariance of two window means k ≥ 1 windows apart divided by e^(−(k−1)x).
+fn ou_window_moments(x: f64) -> (f64, f64) {
+    let e = (-x).exp();
+    (2.0 * (x - 1.0 + e) / (x * x), (1.0 - e).powi(2) / (x * x))
+}
+
+impl LoadFluctuation {
+    /// No fluctuation.
+    pub fn is_none(&self) -> bool {
+        self.sd_n <= 0.0 && self.white_n2_s <= 0.0
+    }
+
+    /// The fluctuation (N) over the next step of `dt_s` (s), advancing the slow part's state `x` (N) with the
+    /// standard normal draws `z_slow` (exact discretisation: x e^(−dt/τ) + σ √(1 − e^(−2dt/τ)) z) and adding
+    /// the fast part's step mean √(q/dt) `z_fast`.
+    pub fn step(&self, x: &mut f64, dt_s: f64, z_slow: f64, z_fast: f64) -> f64 {
+        *x = if self.sd_n > 0.0 && self.tau_s > 0.0 {
+            let a = (-dt_s / self.tau_s).exp();
+            *x * a + self.sd_n * (1.0 - a * a).max(0.0).sqrt() * z_slow
+        } else {
+            0.0
+        };
+        let fast = if self.white_n2_s > 0.0 && dt_s > 0.0 { (self.white_n2_s / dt_s).sqrt() * z_fast } else { 0.0 };
+        *x + fast
+    }
+
+    /// Fits the slow and the fast part to runs of window means (each run one series of consecutive means
+    /// over `window_s` (s), the mean model already subtracted) by their autocovariances. The residuals are
+    /// first centred on their median and winsorised at 5 robust standard deviations (1.4826 × MAD): a
+    /// jammed bar's spikes of hundreds of newtons are the twin's jam model, not the running fluctuation.
+    /// Each run is then centred on its own mean (its level against the pooled mean model is not a
+    /// fluctuation within the run). The fast part adds to the windows' variance only, the slow part to
+    /// every lag: with c_k the pooled autocovariance at lag k, ln c_k = ln(σ² m(x)) − (k − 1) x over
+    /// k = 1 … up to 30 lags while c_k stays above a tenth of c_1 (least squares; x = T/τ), and
+    /// q = T (c_0 − σ² v(x)) (see `ou_window_moments`). Where c_1 ≤ 0 or the fit's decay is not positive
+    /// the slow part is absent or capped at τ = 100 T; fewer than 10 means give no fluctuation.
+    pub fn fit(runs: &[Vec<f64>], window_s: f64) -> Self {
+        let all: Vec<f64> = runs.iter().flatten().copied().collect();
+        if all.len() < 10 || window_s <= 0.0 {
+            return Self::default();
+        }
+        let med = crate::stats::median(&all);
+        let dev: Vec<f64> = all.iter().map(|r| (r - med).abs()).collect();
+        let scale = 1.4826 * crate::stats::median(&dev);
+        let mut cov = [0.0f64; FLUCTUATION_LAGS + 1];
+        let mut pairs = [0usize; FLUCTUATION_LAGS + 1];
+        for run in runs.iter().filter(|r| r.len() >= 2) {
+            let w: Vec<f64> = run.iter().map(|&r| (r - med).clamp(-5.0 * scale, 5.0 * scale)).collect();
+            let m = w.iter().sum::<f64>() / w.len() as f64;
+            for k in 0..=FLUCTUATION_LAGS.min(w.len() - 1) {
+                for i in k..w.len() {
+                    cov[k] += (w[i] - m) * (w[i - k] - m);
+                }
+                pairs[k] += w.len() - k;
+            }
+        }
+        for (c, &n) in cov.iter_mut().zip(&pairs) {
+            *c = if n > 0 { *c / n as f64 } else { 0.0 };
+        }
+        if pairs[0] < 10 {
+            return Self::default();
+        }
+        // The slow part: a line through ln c_k over the lags where it is well above the noise.
+        let pts: Vec<(f64, f64)> = (1..=FLUCTUATION_LAGS)
+            .take_while(|&k| pairs[k] >= 10 && cov[k] > 0.1 * cov[1] && cov[1] > 0.0)
+            .map(|k| ((k - 1) as f64, cov[k].ln()))
+            .collect();
+        let (sd_n, tau_s, slow_var) = match crate::stats::fit_line(&pts) {
+            Some((a, b)) => {
+                let x = (-b).max(0.01);
+                let (v, m) = ou_window_moments(x);
+                let s2 = a.exp() / m;
+                (s2.sqrt(), window_s / x, s2 * v)
+            }
+            None if pts.len() == 1 => {
+                // One usable lag: the slow part's decay is not identified; take τ = T.
+                let (v, m) = ou_window_moments(1.0);
+                let s2 = cov[1] / m;
+                (s2.sqrt(), window_s, s2 * v)
+            }
+            None => (0.0, 0.0, 0.0),
+        };
+        Self { sd_n, tau_s, white_n2_s: (window_s * (cov[0] - slow_var)).max(0.0) }
+    }
 }
 
 impl BarForceModel {
@@ -400,7 +509,7 @@ impl BarForceModel {
             let mean = samples.iter().map(|s| s.1).sum::<f64>() / samples.len().max(1) as f64;
             nalgebra::Vector3::new(mean, 0.0, 0.0)
         });
-        Self { coefficients: [sol[0], sol[1], sol[2]] }
+        Self { coefficients: [sol[0], sol[1], sol[2]], fluctuation: LoadFluctuation::default() }
     }
 }
 
@@ -678,6 +787,70 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
 
+    fn normal(rng: &mut rand_chacha::ChaCha8Rng) -> f64 {
+        rng.sample(rand_distr::StandardNormal)
+    }
+
+    /// A slow OU process plus a white part, sampled at 1 ms and averaged over 0.1-s windows: the fit
+    /// recovers σ, τ and q. 40 runs of 100 s (2000 τ at τ = 2 s): the slow variance is known to about ±5 %
+    /// (each run's own centring takes about 2τ/L = 4 % of it), its decay to about ±10 %, and the white part
+    /// (a third of the windows' variance) to about ±10 %: tolerances 12 % on σ, 25 % on τ and 25 % on q.
+    #[test]
+    fn load_fluctuation_fit_recovers_slow_and_fast_parts() {
+        let truth = LoadFluctuation { sd_n: 0.7, tau_s: 2.0, white_n2_s: 0.02 };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let runs: Vec<Vec<f64>> = (0..40)
+            .map(|_| {
+                let mut x = truth.sd_n * normal(&mut rng);
+                (0..1000)
+                    .map(|_| {
+                        let mut sum = 0.0;
+                        for _ in 0..100 {
+                            let (a, b) = (normal(&mut rng), normal(&mut rng));
+                            sum += truth.step(&mut x, 0.001, a, b);
+                        }
+                        2.0 + sum / 100.0
+                    })
+                    .collect()
+            })
+            .collect();
+        let fit = LoadFluctuation::fit(&runs, 0.1);
+        assert!((fit.sd_n / truth.sd_n - 1.0).abs() < 0.12, "{fit:?}");
+        assert!((fit.tau_s / truth.tau_s - 1.0).abs() < 0.25, "{fit:?}");
+        assert!((fit.white_n2_s / truth.white_n2_s - 1.0).abs() < 0.25, "{fit:?}");
+        // White over the windows: no slow part to speak of, the intensity from the windows' variance.
+        let white: Vec<Vec<f64>> = (0..20).map(|_| (0..200).map(|_| normal(&mut rng)).collect()).collect();
+        let w = LoadFluctuation::fit(&white, 0.1);
+        assert!(w.sd_n < 0.2 && (w.white_n2_s / 0.1 - 1.0).abs() < 0.15, "{w:?}");
+        assert!(LoadFluctuation::fit(&[vec![1.0; 5]], 0.1).is_none());
+    }
+
+    /// The exact discretisation keeps the slow part stationary at σ whatever the step, and the fast part's
+    /// step means have variance q/dt.
+    #[test]
+    fn load_fluctuation_steps_are_stationary() {
+        let f = LoadFluctuation { sd_n: 0.8, tau_s: 0.05, white_n2_s: 0.0 };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for dt in [1e-4, 1e-3, 0.2] {
+            let mut x = 0.0;
+            // At least 4000 τ of samples: the sd to about ±2 % (tolerance 5 %).
+            let steps = (4000.0 * f.tau_s / dt).max(200_000.0) as usize;
+            let v: Vec<f64> = (0..steps)
+                .map(|_| {
+                    let z = normal(&mut rng);
+                    f.step(&mut x, dt, z, 0.0)
+                })
+                .collect();
+            let sd = crate::stats::sample_sd(&v[1000..]);
+            assert!((sd / 0.8 - 1.0).abs() < 0.05, "dt {dt}: sd {sd}");
+        }
+        let w = LoadFluctuation { sd_n: 0.0, tau_s: 0.0, white_n2_s: 0.01 };
+        let mut x = 0.0;
+        let v: Vec<f64> = (0..100_000).map(|_| w.step(&mut x, 1e-3, 0.0, normal(&mut rng))).collect();
+        let sd = crate::stats::sample_sd(&v);
+        assert!((sd / (0.01f64 / 1e-3).sqrt() - 1.0).abs() < 0.02, "white sd {sd}");
+    }
+
     fn truth() -> FillModel {
         FillModel {
             features: vec!["angle".into(), "fill".into(), "prev".into()],
@@ -750,7 +923,7 @@ mod tests {
             billets: 200,
             tail_mean: 0.5,
             model: truth(),
-            bar_force: BarForceModel { coefficients: [1.0, 2.0, 0.0] },
+            bar_force: BarForceModel { coefficients: [1.0, 2.0, 0.0], fluctuation: LoadFluctuation::default() },
             design: vec![DesignPoint { angle_deg: 117.0, rpm: 90.0, seeds: vec![1, 2], bars: 170 }],
             fit: FitReport { bars: 170, log_likelihood: -200.0, log_likelihood_without_prev: -210.0, iterations: 30 },
             extensions: ExtensionEffects {

@@ -6,7 +6,10 @@
 //! the DEM, each counted bar draws its count from the model given the chain angle, the chain speed, the
 //! billets left and the previous bar's count, and takes them out of the box; they leave over the top
 //! sprocket when the bar gets there. A feed (the meter's `[feed]`: rate or level) refills the box. The
-//! bars' load on the drive is the calibrated mean force for the box level while the chain runs.
+//! bars' load on the drive is the calibrated mean force for the box level plus the calibrated fluctuation
+//! about it (a slow Ornstein–Uhlenbeck part and a fast white part, drawn from their own random stream so
+//! that the counts' draws do not depend on them) while the chain runs. The fluctuation is not clipped at
+//! zero (that would raise the mean): a bar pushed along by the billets is a negative load for an instant.
 
 use crate::meter::{MeterEvents, MeterModel};
 use canetwin_meter::chain::ChainState;
@@ -42,6 +45,9 @@ pub struct SurrogateMeter {
     /// Arc from the counting line to the discharge point over the top sprocket (m).
     to_top_m: f64,
     bar_force_n: f64,
+    /// The load fluctuation's state (N) and its random stream.
+    load_x: f64,
+    load_rng: ChaCha8Rng,
     baseline: Baseline,
 }
 
@@ -71,6 +77,8 @@ impl SurrogateMeter {
             in_transit: VecDeque::new(),
             to_top_m,
             bar_force_n: 0.0,
+            load_x: 0.0,
+            load_rng: ChaCha8Rng::seed_from_u64(config.simulation.seed ^ 0x10adu64.rotate_left(48)),
             baseline: Baseline::of(config),
         })
     }
@@ -157,8 +165,16 @@ impl MeterModel for SurrogateMeter {
         {
             self.counter.close(self.t);
         }
+        let fl = self.model.bar_force.fluctuation;
+        let fluctuation = if fl.is_none() {
+            0.0
+        } else {
+            let (a, b): (f64, f64) =
+                (self.load_rng.sample(rand_distr::StandardNormal), self.load_rng.sample(rand_distr::StandardNormal));
+            fl.step(&mut self.load_x, self.dt, a, b)
+        };
         self.bar_force_n = if chain.speed_mps > 1e-3 && self.box_remaining >= 1.0 {
-            self.model.bar_force.force_n(self.box_remaining)
+            self.model.bar_force.force_n(self.box_remaining) + fluctuation
         } else {
             0.0
         };
