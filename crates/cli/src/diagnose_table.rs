@@ -7,6 +7,7 @@ use anyhow::{Context, Result};
 use canetwin_diagnose::sim::SimSetup;
 use canetwin_diagnose::table::{SimSq, TableDiagnosis, diagnose_table, families};
 use canetwin_diagnose::{DiagnoseError, Verdict};
+use canetwin_meter::counter::Rates;
 use canetwin_meter::extensions::Extensions;
 use canetwin_meter::surrogate::SurrogateFile;
 use canetwin_plot::{Chart, Series, SeriesKind, write_png, write_svg};
@@ -38,7 +39,11 @@ fn surrogate_sq(s: &SimSetup, surrogate: &SurrogateFile, angle: f64, ext: &Exten
         let p = Prepared::new(twin, meter, None).map_err(|e| DiagnoseError::Simulation(e.to_string()))?;
         let mut c = p.builtin_controller();
         let o = p.run(&mut c, &mut NoSink).map_err(|e| DiagnoseError::Simulation(e.to_string()))?;
-        sq += o.fills.iter().filter(|f| f.count == 1).count() as f64 / o.fills.len().max(1) as f64;
+        if o.fills.is_empty() {
+            return Err(DiagnoseError::Simulation(format!("no bar was counted at {angle}°, seed {}", 5000 + seed)));
+        }
+        // Sq as the paper and the device define it: bars with 1 or 2 billets over bars counted.
+        sq += Rates::from_counts(o.fills.iter().map(|f| f.count)).sq.value;
         bars += o.fills.len();
     }
     // The mean of the runs' Sq, as the paper's Sq is each experiment's rate averaged over its repeats.
@@ -47,7 +52,7 @@ fn surrogate_sq(s: &SimSetup, surrogate: &SurrogateFile, angle: f64, ext: &Exten
 
 fn dem_sq(s: &SimSetup, angle: f64, ext: &Extensions) -> Result<SimSq, DiagnoseError> {
     let seeds: Vec<u64> = (1..=DEM_RUNS).collect();
-    let out: Vec<Result<(usize, usize), String>> = std::thread::scope(|sc| {
+    let out: Vec<Result<(f64, usize), String>> = std::thread::scope(|sc| {
         let hs: Vec<_> = seeds
             .iter()
             .map(|&seed| {
@@ -62,7 +67,10 @@ fn dem_sq(s: &SimSetup, angle: f64, ext: &Extensions) -> Result<SimSq, DiagnoseE
                     let o = pool
                         .install(|| canetwin_meter::run_seed_filling(&c, &mut canetwin_meter::NoHooks))
                         .map_err(|e| e.to_string())?;
-                    Ok((o.events.iter().filter(|e| e.count == 1).count(), o.events.len()))
+                    if o.events.is_empty() {
+                        return Err(format!("no bar was counted at {angle}°, seed {seed}"));
+                    }
+                    Ok((o.rates.sq.value, o.events.len()))
                 })
             })
             .collect();
@@ -71,7 +79,7 @@ fn dem_sq(s: &SimSetup, angle: f64, ext: &Extensions) -> Result<SimSq, DiagnoseE
     let (mut sq, mut bars) = (0.0, 0);
     for r in out {
         let (a, b) = r.map_err(DiagnoseError::Simulation)?;
-        sq += a as f64 / b.max(1) as f64;
+        sq += a;
         bars += b;
     }
     // The mean of the runs' Sq (each run one experiment, as the paper's repeats).

@@ -184,3 +184,29 @@ fn a_stalled_chain_is_reported_and_only_the_running_part_diagnosed() {
         serde_json::from_str(&std::fs::read_to_string(d.join("diag2").join("diagnosis.json")).unwrap()).unwrap();
     assert!(j["chain_stopped_at_s"].is_null(), "{}", j["chain_stopped_at_s"]);
 }
+
+/// `diagnose --table wang2022` with the surrogate: the paper's three physical Sq against the baseline, the
+/// files written, and the baseline's Sq being the device's Sq (bars with 1 or 2 billets). At 117° and 90 rpm
+/// with 200 billets emptying, the condition the surrogate was calibrated and validated at, the DEM's pooled Sq
+/// over 15 held-out seeds (1116 bars) is 27.1 % (README, held-out validation): the baseline must be within
+/// 5 points (the DEM's standard error 1.3, the surrogate's mean over its 24 runs about 2, and the surrogate's
+/// validated error at that point under 3). Counting only single billets would give about half.
+#[test]
+fn the_paper_table_is_diagnosed_against_the_device_sq() {
+    let d = tmp("table");
+    let o = bin().args(["diagnose", "--table", "wang2022", "--quiet", "--out"]).arg(&d).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for f in ["diagnosis.json", "report.md", "sq_vs_angle.svg", "sq_vs_angle.png"] {
+        assert!(d.join(f).is_file(), "{f} missing");
+    }
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("diagnosis.json")).unwrap()).unwrap();
+    let rows = j["table"]["rows"].as_array().unwrap();
+    let angles: Vec<f64> = rows.iter().map(|r| r["angle_deg"].as_f64().unwrap()).collect();
+    assert_eq!(angles, [97.0, 117.0, 127.0]);
+    let sq117 = rows[1]["sq_baseline"].as_f64().unwrap();
+    assert!((sq117 - 0.271).abs() < 0.05, "baseline Sq at 117°: {sq117}");
+    assert!((rows[1]["sq_measured"].as_f64().unwrap() - 0.764).abs() < 1e-9);
+    assert!(j["table"]["baseline_rmse"].as_f64().unwrap() > 0.0);
+    assert!(std::fs::read_to_string(d.join("report.md")).unwrap().contains("wang2022_edem"));
+}
