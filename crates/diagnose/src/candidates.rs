@@ -99,6 +99,8 @@ pub struct Model<'a> {
     pub base_leakage: f64,
     /// Rake bars on the chain.
     pub rake_bars: u32,
+    /// Chain links (the configuration's): with the rake bars, the bar spacing in pitches.
+    pub links: u32,
     /// The baseline's bar height (m).
     pub bar_height_m: f64,
     /// The baseline's billet length (m).
@@ -251,7 +253,8 @@ pub fn fit_all(model: &Model<'_>, view: &View) -> Vec<Candidate> {
             }) + gain,
             line,
         ));
-        let (f_hz, line, gain) = best_line(view, model.reference, tooth_hz);
+        let bar_hz = tooth_hz * f64::from(model.rake_bars) / f64::from(model.links.max(1));
+        let (f_hz, line, gain) = best_line(view, model.reference, tooth_hz, bar_hz);
         let f_hz = f_hz.unwrap_or(BOX_NOMINAL_HZ);
         let mk = |g: f64| Extensions {
             chain_vibration: Some(ChainVibration {
@@ -477,14 +480,35 @@ fn line_in_bin(s: &Spectrum, reference: &Reference, j: usize) -> (Option<(f64, f
     (Some((s.freqs_hz[j], extra)), 0.5 * z * z)
 }
 
-/// The strongest line in the band away from the tooth frequency: (Hz, fitted line, gain).
-fn best_line(view: &View, reference: &Reference, tooth_hz: f64) -> (Option<f64>, Option<(f64, f64)>, f64) {
+/// Where a rig vibration's line is searched (Hz): the catalogue's 10–30 Hz widened by the ±25 % its
+/// parameters are recovered to. A line outside is not this mechanism.
+pub const VIBRATION_SEARCH_HZ: (f64, f64) = (7.5, 37.5);
+
+/// Bins either side of a bar-passing harmonic that the rig-vibration search leaves out: the line spreads
+/// over its neighbours as the speed wanders (1.5 bins: 0.3 Hz at 0.2-Hz bins, 2 % of 12 Hz).
+const BAR_LINE_BINS: f64 = 1.5;
+
+/// The strongest line in [`VIBRATION_SEARCH_HZ`] away from the tooth frequency and from the harmonics of
+/// the bar-passing frequency `bar_hz` (chain speed over bar spacing: 4.1 Hz at 90 rpm): the bars entering the
+/// bed load a real chain (and the DEM's) at those lines, which are the bars and not a rig vibration; the
+/// surrogate has no such load, so they stay unexplained. (The tooth frequency is the fourth harmonic when a
+/// bar comes every four links.) Returns (Hz, fitted line, gain).
+fn best_line(view: &View, reference: &Reference, tooth_hz: f64, bar_hz: f64) -> (Option<f64>, Option<(f64, f64)>, f64) {
     let Some(s) = &view.spectrum else { return (None, None, 0.0) };
     let df = s.freqs_hz.get(1).zip(s.freqs_hz.first()).map_or(0.2, |(a, b)| a - b);
     // The line with the largest excess power over the reference among those well above it (the
     // fundamental: a clipped pressure's harmonics, and their aliases, are weaker).
     let excess = |j: usize| (s.power[j] / s.floor[j]).max(1e-12).ln() - reference.mean_ln_at(s.freqs_hz[j]);
-    let away = |j: &usize| (s.freqs_hz[*j] - tooth_hz).abs() > 0.5 * df;
+    let off_bar_lines = |f: f64| {
+        let k = (f / bar_hz).round();
+        !(bar_hz > 0.0 && k >= 1.0 && (f - k * bar_hz).abs() <= BAR_LINE_BINS * df)
+    };
+    let away = |j: &usize| {
+        let f = s.freqs_hz[*j];
+        (f - tooth_hz).abs() > 0.5 * df
+            && (VIBRATION_SEARCH_HZ.0..=VIBRATION_SEARCH_HZ.1).contains(&f)
+            && off_bar_lines(f)
+    };
     let best = (0..s.freqs_hz.len())
         .filter(|j| away(j) && reference.spectral_z(s, *j, 0.0) > 3.0)
         .map(|j| (j, excess(j)))

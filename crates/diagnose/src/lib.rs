@@ -180,6 +180,7 @@ fn model<'a>(setup: &SimSetup, surrogate: &'a SurrogateFile, obs: &Observed, ref
         teeth: obs.teeth,
         base_leakage: setup.hydraulics().2,
         rake_bars: obs.rake_bars,
+        links: m.chain.links,
         bar_height_m: m.chain.bar_height_m,
         billet_length_m: m.billets.length_m,
     }
