@@ -240,7 +240,14 @@ pub fn fit_all(model: &Model<'_>, view: &View) -> Vec<Candidate> {
             chain_vibration: Some(ChainVibration { chordal_action: true, ..Default::default() }),
             ..Default::default()
         };
-        let (line, gain) = line_at(view, model.reference, tooth_hz);
+        // When a bar comes every few links the tooth frequency is a bar-passing harmonic: with the bars'
+        // lines in the data, the tooth line is no evidence of chordal action (only the counts are).
+        let bar_hz = bar_passing_hz(model, view.rpm);
+        let tooth_is_bars = view.spectrum.as_ref().is_some_and(|s| {
+            let df = s.freqs_hz.get(1).zip(s.freqs_hz.first()).map_or(0.2, |(a, b)| a - b);
+            bar_harmonic(tooth_hz, bar_hz, df).is_some() && bar_lines_seen(s, model.reference, bar_hz)
+        });
+        let (line, gain) = if tooth_is_bars { (None, 0.0) } else { line_at(view, model.reference, tooth_hz) };
         out.push(cand(
             "chain_vibration",
             "chordal_action",
@@ -253,7 +260,6 @@ pub fn fit_all(model: &Model<'_>, view: &View) -> Vec<Candidate> {
             }) + gain,
             line,
         ));
-        let bar_hz = tooth_hz * f64::from(model.rake_bars) / f64::from(model.links.max(1));
         let (f_hz, line, gain) = best_line(view, model.reference, tooth_hz, bar_hz);
         let f_hz = f_hz.unwrap_or(BOX_NOMINAL_HZ);
         let mk = |g: f64| Extensions {
@@ -484,30 +490,52 @@ fn line_in_bin(s: &Spectrum, reference: &Reference, j: usize) -> (Option<(f64, f
 /// parameters are recovered to. A line outside is not this mechanism.
 pub const VIBRATION_SEARCH_HZ: (f64, f64) = (7.5, 37.5);
 
-/// Bins either side of a bar-passing harmonic that the rig-vibration search leaves out: the line spreads
-/// over its neighbours as the speed wanders (1.5 bins: 0.3 Hz at 0.2-Hz bins, 2 % of 12 Hz).
+/// Bins either side of a bar-passing harmonic that count as on it: the line spreads over its neighbours as
+/// the speed wanders (1.5 bins: 0.3 Hz at 0.2-Hz bins, 2 % of 12 Hz).
 const BAR_LINE_BINS: f64 = 1.5;
 
-/// The strongest line in [`VIBRATION_SEARCH_HZ`] away from the tooth frequency and from the harmonics of
-/// the bar-passing frequency `bar_hz` (chain speed over bar spacing: 4.1 Hz at 90 rpm): the bars entering the
-/// bed load a real chain (and the DEM's) at those lines, which are the bars and not a rig vibration; the
-/// surrogate has no such load, so they stay unexplained. (The tooth frequency is the fourth harmonic when a
-/// bar comes every four links.) Returns (Hz, fitted line, gain).
+/// Whether the spectrum shows the bars' own lines: their fundamental at `bar_hz` (below the vibration
+/// search band, where no rig vibration of the catalogue puts a line) stands out from the reference (z > 3).
+fn bar_lines_seen(s: &Spectrum, reference: &Reference, bar_hz: f64) -> bool {
+    let df = s.freqs_hz.get(1).zip(s.freqs_hz.first()).map_or(0.2, |(a, b)| a - b);
+    (0..s.freqs_hz.len())
+        .any(|j| bar_harmonic(s.freqs_hz[j], bar_hz, df) == Some(1) && reference.spectral_z(s, j, 0.0) > 3.0)
+}
+
+/// The bar-passing frequency (Hz) at drive-wheel speed `rpm`: chain speed over bar spacing, z · rpm/60 ·
+/// bars / links.
+pub fn bar_passing_hz(model: &Model<'_>, rpm: f64) -> f64 {
+    f64::from(model.teeth) * rpm / 60.0 * f64::from(model.rake_bars) / f64::from(model.links.max(1))
+}
+
+/// The harmonic k ≥ 1 of the bar-passing frequency `bar_hz` (Hz) that `f_hz` lies on, within
+/// [`BAR_LINE_BINS`] bins of width `bin_hz`; `None` when it lies on none (or either is not positive).
+pub fn bar_harmonic(f_hz: f64, bar_hz: f64, bin_hz: f64) -> Option<u32> {
+    if !(bar_hz > 0.0 && f_hz > 0.0) {
+        return None;
+    }
+    let k = (f_hz / bar_hz).round();
+    (k >= 1.0 && (f_hz - k * bar_hz).abs() <= BAR_LINE_BINS * bin_hz).then_some(k as u32)
+}
+
+/// The strongest line in [`VIBRATION_SEARCH_HZ`] away from the tooth frequency and, when the data show the
+/// bars' fundamental line, from the harmonics of the bar-passing frequency `bar_hz` (chain speed over bar
+/// spacing: 4.1 Hz at 90 rpm): the bars entering the bed load a real chain (and the DEM's) at those lines,
+/// which are the bars and not a rig vibration; the surrogate has no such load, so they stay unexplained.
+/// (The tooth frequency is the fourth harmonic when a bar comes every four links.) Returns (Hz, fitted
+/// line, gain).
 fn best_line(view: &View, reference: &Reference, tooth_hz: f64, bar_hz: f64) -> (Option<f64>, Option<(f64, f64)>, f64) {
     let Some(s) = &view.spectrum else { return (None, None, 0.0) };
     let df = s.freqs_hz.get(1).zip(s.freqs_hz.first()).map_or(0.2, |(a, b)| a - b);
     // The line with the largest excess power over the reference among those well above it (the
     // fundamental: a clipped pressure's harmonics, and their aliases, are weaker).
     let excess = |j: usize| (s.power[j] / s.floor[j]).max(1e-12).ln() - reference.mean_ln_at(s.freqs_hz[j]);
-    let off_bar_lines = |f: f64| {
-        let k = (f / bar_hz).round();
-        !(bar_hz > 0.0 && k >= 1.0 && (f - k * bar_hz).abs() <= BAR_LINE_BINS * df)
-    };
+    let bars_seen = bar_lines_seen(s, reference, bar_hz);
     let away = |j: &usize| {
         let f = s.freqs_hz[*j];
         (f - tooth_hz).abs() > 0.5 * df
             && (VIBRATION_SEARCH_HZ.0..=VIBRATION_SEARCH_HZ.1).contains(&f)
-            && off_bar_lines(f)
+            && !(bars_seen && bar_harmonic(f, bar_hz, df).is_some())
     };
     let best = (0..s.freqs_hz.len())
         .filter(|j| away(j) && reference.spectral_z(s, *j, 0.0) > 3.0)
@@ -539,5 +567,25 @@ fn best_line(view: &View, reference: &Reference, tooth_hz: f64, bar_hz: f64) -> 
             (Some(f), line.map(|(_, x)| (f, x)), gain)
         }
         None => (None, None, 0.0),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::bar_harmonic;
+
+    /// At 90 rpm the default chain (11 teeth, 40 links, 10 bars) passes a bar 4.125 times a second; the DEM
+    /// twin's pressure has lines at 4.10, 8.20, 12.3 and 16.4 Hz in 0.195-Hz bins.
+    #[test]
+    fn bar_harmonics_are_recognised_within_a_bin_and_a_half() {
+        let (bar, bin) = (11.0 * 1.5 * 10.0 / 40.0, 100.0 / 512.0);
+        assert_eq!(bar_harmonic(4.10, bar, bin), Some(1));
+        assert_eq!(bar_harmonic(8.20, bar, bin), Some(2));
+        assert_eq!(bar_harmonic(12.30, bar, bin), Some(3));
+        assert_eq!(bar_harmonic(16.50, bar, bin), Some(4), "the tooth frequency");
+        assert_eq!(bar_harmonic(20.0, bar, bin), None, "a 20-Hz rig vibration is not the bars");
+        assert_eq!(bar_harmonic(10.3, bar, bin), None);
+        assert_eq!(bar_harmonic(1.0, bar, bin), None, "below the fundamental");
+        assert_eq!(bar_harmonic(8.2, 0.0, bin), None);
     }
 }

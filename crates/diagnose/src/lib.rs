@@ -80,18 +80,25 @@ pub struct Discrepancy {
     pub p_value: f64,
     /// Below the per-dimension level.
     pub significant: bool,
+    /// `drive_spectrum`: the frequency of the most significant line (Hz).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub line_hz: Option<f64>,
+    /// `drive_spectrum`: which harmonic of the bar-passing frequency (chain speed / bar spacing) that line
+    /// sits on, if any: the bars' own load on the chain, which the surrogate does not model.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub bar_harmonic: Option<u32>,
 }
 
 impl Discrepancy {
     /// A chi-square test result.
     pub fn new(dimension: &'static str, statistic: f64, df: u32, alpha: f64) -> Self {
         let p = chi_square_sf(statistic.max(0.0), df.max(1));
-        Self { dimension, statistic, df, p_value: p, significant: p < alpha }
+        Self { dimension, statistic, df, p_value: p, significant: p < alpha, line_hz: None, bar_harmonic: None }
     }
 
     fn with_p(dimension: &'static str, statistic: f64, df: u32, p: f64, alpha: f64) -> Self {
         let p = p.clamp(0.0, 1.0);
-        Self { dimension, statistic, df, p_value: p, significant: p < alpha }
+        Self { dimension, statistic, df, p_value: p, significant: p < alpha, line_hz: None, bar_harmonic: None }
     }
 }
 
@@ -252,15 +259,20 @@ fn tests(
             })
         };
         // The most significant bin (one-sided: a line above the reference's), Bonferroni over the bins.
-        let (z, p_bin) = (0..s.freqs_hz.len())
+        let (z, p_bin, f_line) = (0..s.freqs_hz.len())
             .filter(|&j| !near_line(s.freqs_hz[j]))
             .map(|j| {
                 let (z, df) = r.spectral_z_df(s, j, 0.0);
-                (z, t_sf(z, df))
+                (z, t_sf(z, df), s.freqs_hz[j])
             })
-            .fold((0.0f64, 1.0f64), |a, b| if b.1 < a.1 { b } else { a });
+            .fold((0.0f64, 1.0f64, f64::NAN), |a, b| if b.1 < a.1 { b } else { a });
         let p = (s.freqs_hz.len() as f64 * p_bin).min(1.0);
-        dims.push(Discrepancy::with_p("drive_spectrum", z * z, 1, p, 1.0));
+        let bar_hz = candidates::bar_passing_hz(model, view.rpm);
+        dims.push(Discrepancy {
+            line_hz: f_line.is_finite().then_some(f_line),
+            bar_harmonic: candidates::bar_harmonic(f_line, bar_hz, df),
+            ..Discrepancy::with_p("drive_spectrum", z * z, 1, p, 1.0)
+        });
     }
     if let (Some((c, se, _)), Some((c0, sd0))) = (view.leakage, r.leakage) {
         let predicted = c0;

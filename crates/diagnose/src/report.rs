@@ -40,8 +40,7 @@ pub fn to_json(d: &Diagnosis, extension_file: Option<&str>) -> Value {
     let cause = d.cause.as_ref().filter(|_| matches!(d.verdict, Verdict::CauseFound | Verdict::Ambiguous));
     json!({
         "verdict": d.verdict,
-        "discrepancies": d.discrepancies.iter().map(|x| json!({"dimension": x.dimension, "statistic": x.statistic,
-            "df": x.df, "p_value": x.p_value, "significant": x.significant})).collect::<Vec<_>>(),
+        "discrepancies": d.discrepancies,
         "cause": cause.map(|c| json!({"mechanism": c.mechanism, "variant": c.variant, "parameters": c.parameters,
             "uncertainty": c.uncertainty})),
         "alternative": d.alternative.as_ref().map(candidate_json),
@@ -49,8 +48,7 @@ pub fn to_json(d: &Diagnosis, extension_file: Option<&str>) -> Value {
         "separating_data": d.alternative.as_ref().zip(cause).map(|(a, c)| separating_data(c.mechanism, a.mechanism)),
         "best_partial": (d.verdict == Verdict::UnexplainedDiscrepancy).then(|| d.cause.as_ref().map(candidate_json)).flatten(),
         "unexplained_dimensions": d.unexplained,
-        "residual_discrepancies": d.residual.iter().map(|x| json!({"dimension": x.dimension, "statistic": x.statistic,
-            "df": x.df, "p_value": x.p_value, "significant": x.significant})).collect::<Vec<_>>(),
+        "residual_discrepancies": d.residual,
         "candidates": d.candidates.iter().map(candidate_json).collect::<Vec<_>>(),
         "not_calibrated": d.not_calibrated,
         "extension": cause.and(extension_file),
@@ -114,6 +112,19 @@ pub fn to_markdown(d: &Diagnosis, trial_name: &str, plots: &[String]) -> String 
     }
     let alpha = crate::FAMILY_ALPHA / d.discrepancies.len().max(1) as f64;
     let _ = writeln!(s, "\nEach test at {alpha:.4} (the family's 5 % over {} dimensions).\n", d.discrepancies.len());
+    if let Some(x) = d.discrepancies.iter().find(|x| x.dimension == "drive_spectrum" && x.significant)
+        && let Some(f) = x.line_hz
+    {
+        let _ = match x.bar_harmonic {
+            Some(k) => writeln!(
+                s,
+                "The strongest `drive_spectrum` line, at {f:.2} Hz, is harmonic {k} of the bar-passing frequency \
+                 (chain speed / bar spacing): the bars' own load as they enter the bed, which the surrogate's \
+                 load does not have. No catalogue mechanism is fitted to it.\n"
+            ),
+            None => writeln!(s, "The strongest `drive_spectrum` line is at {f:.2} Hz.\n"),
+        };
+    }
     let _ = writeln!(s, "## 2. Which cause\n");
     let _ = writeln!(s, "| mechanism | variant | score (ΔBIC) | parameters |\n|---|---|---|---|");
     for c in &d.candidates {
