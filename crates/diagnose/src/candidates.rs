@@ -244,8 +244,7 @@ pub fn fit_all(model: &Model<'_>, view: &View) -> Vec<Candidate> {
         // lines in the data, the tooth line is no evidence of chordal action (only the counts are).
         let bar_hz = bar_passing_hz(model, view.rpm);
         let tooth_is_bars = view.spectrum.as_ref().is_some_and(|s| {
-            let df = s.freqs_hz.get(1).zip(s.freqs_hz.first()).map_or(0.2, |(a, b)| a - b);
-            bar_harmonic(tooth_hz, bar_hz, df).is_some() && bar_lines_seen(s, model.reference, bar_hz)
+            bar_harmonic(tooth_hz, bar_hz, s.bin_hz()).is_some() && bar_lines_seen(s, model.reference, bar_hz)
         });
         let (line, gain) = if tooth_is_bars { (None, 0.0) } else { line_at(view, model.reference, tooth_hz) };
         out.push(cand(
@@ -497,7 +496,7 @@ const BAR_LINE_BINS: f64 = 1.5;
 /// Whether the spectrum shows the bars' own lines: their fundamental at `bar_hz` (below the vibration
 /// search band, where no rig vibration of the catalogue puts a line) stands out from the reference (z > 3).
 fn bar_lines_seen(s: &Spectrum, reference: &Reference, bar_hz: f64) -> bool {
-    let df = s.freqs_hz.get(1).zip(s.freqs_hz.first()).map_or(0.2, |(a, b)| a - b);
+    let df = s.bin_hz();
     (0..s.freqs_hz.len())
         .any(|j| bar_harmonic(s.freqs_hz[j], bar_hz, df) == Some(1) && reference.spectral_z(s, j, 0.0) > 3.0)
 }
@@ -526,7 +525,7 @@ pub fn bar_harmonic(f_hz: f64, bar_hz: f64, bin_hz: f64) -> Option<u32> {
 /// line, gain).
 fn best_line(view: &View, reference: &Reference, tooth_hz: f64, bar_hz: f64) -> (Option<f64>, Option<(f64, f64)>, f64) {
     let Some(s) = &view.spectrum else { return (None, None, 0.0) };
-    let df = s.freqs_hz.get(1).zip(s.freqs_hz.first()).map_or(0.2, |(a, b)| a - b);
+    let df = s.bin_hz();
     // The line with the largest excess power over the reference among those well above it (the
     // fundamental: a clipped pressure's harmonics, and their aliases, are weaker).
     let excess = |j: usize| (s.power[j] / s.floor[j]).max(1e-12).ln() - reference.mean_ln_at(s.freqs_hz[j]);

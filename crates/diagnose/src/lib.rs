@@ -245,7 +245,7 @@ fn tests(
     if let Some(s) = &view.spectrum
         && r.spectrum.is_some()
     {
-        let df = s.freqs_hz.get(1).zip(s.freqs_hz.first()).map_or(0.2, |(a, b)| a - b);
+        let df = s.bin_hz();
         let nyquist = 0.5 / obs.drive.as_ref().map_or(0.01, |d| d.dt_s);
         let near_line = |f: f64| {
             explained_line.is_some_and(|f0| {

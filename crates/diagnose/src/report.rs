@@ -120,7 +120,7 @@ pub fn to_markdown(d: &Diagnosis, trial_name: &str, plots: &[String]) -> String 
                 s,
                 "The strongest `drive_spectrum` line, at {f:.2} Hz, is harmonic {k} of the bar-passing frequency \
                  (chain speed / bar spacing): the bars' own load as they enter the bed, which the surrogate's \
-                 load does not have. No catalogue mechanism is fitted to it.\n"
+                 load does not have.\n"
             ),
             None => writeln!(s, "The strongest `drive_spectrum` line is at {f:.2} Hz.\n"),
         };

@@ -99,6 +99,11 @@ pub const SEGMENT: usize = 512;
 pub const BAND_HZ: (f64, f64) = (3.0, 45.0);
 
 impl Spectrum {
+    /// Width of a bin (Hz; 0.2 for an empty spectrum).
+    pub fn bin_hz(&self) -> f64 {
+        self.freqs_hz.get(1).zip(self.freqs_hz.first()).map_or(0.2, |(a, b)| a - b)
+    }
+
     /// The spectrum of `x` sampled every `dt_s` (s): Hann-windowed segments of [`SEGMENT`] samples with 50 %
     /// overlap, each detrended (mean removed); bins in [`BAND_HZ`] below 0.45/dt.
     pub fn welch(x: &[f64], dt_s: f64) -> Self {
