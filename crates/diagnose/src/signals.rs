@@ -2,7 +2,7 @@
 //! and the flow the motor does not turn into speed against the pressure (`speed_vs_load`).
 
 use crate::data::{DriveSeries, Observed, SETTLE_S, interpolate};
-use canetwin_meter::stats::{gamma_q, median};
+use canetwin_meter::stats::{gamma_q, median, median_in_place};
 
 /// Interval ratio (to the local median) above which a Hall interval counts as long (a missing edge).
 pub const LONG_RATIO: f64 = 1.5;
@@ -43,7 +43,7 @@ pub fn hall_stats(obs: &Observed) -> HallStats {
         buf.clear();
         let (lo, hi) = (i.saturating_sub(w), (i + w + 1).min(d.len()));
         buf.extend_from_slice(&d[lo..hi]);
-        let m = median(&buf);
+        let m = median_in_place(&mut buf);
         let r = d[i] / m.max(1e-12);
         out.ratios.push((edges[i + 1], r));
         if r > LONG_RATIO {
@@ -59,8 +59,8 @@ pub fn hall_stats(obs: &Observed) -> HallStats {
         }
     }
     let med = median(&normal);
-    let dev: Vec<f64> = normal.iter().map(|r| (r - med).abs()).collect();
-    out.jitter = 1.4826 * median(&dev);
+    let mut dev: Vec<f64> = normal.iter().map(|r| (r - med).abs()).collect();
+    out.jitter = 1.4826 * median_in_place(&mut dev);
     out
 }
 
@@ -145,11 +145,11 @@ impl Spectrum {
         }
         let floor = (0..power.len())
             .map(|j| {
-                let v: Vec<f64> = (j.saturating_sub(12)..(j + 13).min(power.len()))
+                let mut v: Vec<f64> = (j.saturating_sub(12)..(j + 13).min(power.len()))
                     .filter(|&i| i.abs_diff(j) > 2)
                     .map(|i| power[i])
                     .collect();
-                median(&v).max(1e-300)
+                median_in_place(&mut v).max(1e-300)
             })
             .collect();
         Self { freqs_hz: bins.iter().map(|&k| k as f64 * df).collect(), power, floor, segments }

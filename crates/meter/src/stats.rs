@@ -21,13 +21,17 @@ pub fn sample_sd(v: &[Real]) -> Real {
 
 /// Median of the values (the mean of the middle two for an even count; NaN when empty).
 pub fn median(v: &[Real]) -> Real {
+    median_in_place(&mut v.to_vec())
+}
+
+/// [`median`] of a scratch buffer, which it sorts (no allocation: for loops that refill one buffer).
+pub fn median_in_place(v: &mut [Real]) -> Real {
     if v.is_empty() {
         return Real::NAN;
     }
-    let mut s = v.to_vec();
-    s.sort_by(Real::total_cmp);
-    let n = s.len();
-    if n % 2 == 1 { s[n / 2] } else { 0.5 * (s[n / 2 - 1] + s[n / 2]) }
+    v.sort_by(Real::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
 }
 
 /// Least-squares line y = a + b x through the points: (a, b); `None` with fewer than 2 distinct x.
