@@ -138,6 +138,8 @@ pub struct StepStats {
     pub pair_contacts: usize,
     /// Sphere–wall contacts.
     pub wall_contacts: usize,
+    /// Sphere–wall queries made (the walls listed as candidates of each sphere at the last build).
+    pub wall_candidates: usize,
     /// Neighbour-list builds since the start.
     pub list_builds: u64,
 }
@@ -1068,6 +1070,7 @@ impl DemWorld {
             listed_pairs: self.nlist.len(),
             pair_contacts,
             wall_contacts: self.wall_contacts.len(),
+            wall_candidates: self.wall_cand.len(),
             list_builds: self.nlist.builds,
         };
     }
