@@ -6,9 +6,9 @@ use crate::output::{ensure_dir, write_atomic, write_json};
 use crate::progress;
 use anyhow::{Context, Result, bail};
 use canetwin_meter::config::SeedFillingConfig;
-use canetwin_meter::stats::chi_square_sf;
+use canetwin_meter::stats::{chi_square_sf, cluster_ratio_se, rao_scott_factor, sample_sd};
 use canetwin_meter::surrogate::{
-    BarForceModel, CALIBRATED_FEATURES, CATEGORIES, DesignPoint, FORMAT, FillInputs, FillModel, FitReport,
+    BarForceModel, CALIBRATED_FEATURES, CATEGORIES, DesignPoint, FORMAT, FedLatch, FillInputs, FillModel, FitReport,
     LoadFluctuation, SurrogateFile,
 };
 use serde_json::{Value, json};
@@ -32,6 +32,17 @@ pub struct Args {
     /// Seeds per design point (seed k = first seed + k).
     #[arg(long, default_value_t = 2)]
     repeats: u32,
+    /// Feed levels of the fed design points (billets; a feed tops the box up to the level, as in the field):
+    /// each angle at `--feed-rpm` with `--repeats` seeds, for `--fed-end-time`. `--feed-levels none`: no
+    /// fed runs (the fed terms are then not fitted).
+    #[arg(long = "feed-levels", value_delimiter = ',', default_value = "60,120", value_parser = feed_level)]
+    feed_levels: Vec<Option<u32>>,
+    /// Drive-wheel speed of the fed design points (rpm).
+    #[arg(long = "feed-rpm", default_value_t = 90.0)]
+    feed_rpm: f64,
+    /// Simulated time of a fed run (s); a fed box never empties, so its runs stop here.
+    #[arg(long = "fed-end-time", default_value_t = 40.0)]
+    fed_end_time: f64,
     /// First seed (default 1000: apart from the seeds other runs use).
     #[arg(long, default_value_t = 1000)]
     seed: u64,
@@ -70,6 +81,17 @@ pub struct Args {
     extension_seeds: u32,
 }
 
+/// `--feed-levels` values: a level of at least 1 billet, or `none`.
+fn feed_level(s: &str) -> std::result::Result<Option<u32>, String> {
+    if s.trim() == "none" {
+        return Ok(None);
+    }
+    match s.trim().parse::<u32>() {
+        Ok(v) if v >= 1 => Ok(Some(v)),
+        _ => Err(format!("`{s}` is not a feed level (billets, at least 1) or `none`")),
+    }
+}
+
 /// A run's bars with their inputs, and its load samples (billets in the box, mean bar force (N)).
 type RunData = (Vec<(FillInputs, u32)>, Vec<(f64, f64)>);
 
@@ -81,13 +103,14 @@ const BAR_FORCE_CSV: &str = "bar_force.csv";
 /// speed and seed): its bars and load samples, so that an interrupted or extended calibration does not
 /// run it again. `None` when it has to be run.
 fn reuse(dir: &Path, angle: f64, rpm: f64, seed: u64, cfg: &SeedFillingConfig) -> Result<Option<RunData>> {
+    let fed = FedLatch::of(&cfg.feed);
     let Ok(t) = canetwin_trial::Trial::read(dir) else { return Ok(None) };
     let same_seed = t.meta.provenance.as_ref().and_then(|p| p.seed) == Some(seed);
     let same_speed = t.fills.iter().all(|f| f.chain_speed_mps.is_some_and(|v| (rpm_of(cfg, v) - rpm).abs() < 1e-6));
     if t.meta.device.chain_angle_deg != angle || !same_seed || !same_speed || t.fills.is_empty() {
         return Ok(None);
     }
-    let data = run_data(angle, rpm, t.fills.iter().map(|f| (f.count, f.box_remaining.unwrap_or(0))));
+    let data = run_data(angle, rpm, fed, t.fills.iter().map(|f| (f.count, f.box_remaining.unwrap_or(0))));
     let mut force = Vec::new();
     if let Ok(text) = std::fs::read_to_string(dir.join(BAR_FORCE_CSV)) {
         for (k, line) in text.lines().enumerate().skip(1) {
@@ -101,11 +124,12 @@ fn reuse(dir: &Path, angle: f64, rpm: f64, seed: u64, cfg: &SeedFillingConfig) -
     Ok(Some((data, force)))
 }
 
-/// One bar of a run, with what the model conditions on.
-fn run_data(angle: f64, rpm: f64, rows: impl Iterator<Item = (u32, u32)>) -> Vec<(FillInputs, u32)> {
+/// One bar of a run, with what the model conditions on (`fed`: the run's feed).
+fn run_data(angle: f64, rpm: f64, mut fed: FedLatch, rows: impl Iterator<Item = (u32, u32)>) -> Vec<(FillInputs, u32)> {
     let mut prev = None;
     rows.map(|(count, box_remaining)| {
-        let x = FillInputs { angle_deg: angle, rpm, box_remaining: box_remaining as f64, prev_count: prev };
+        let n = box_remaining as f64;
+        let x = FillInputs { angle_deg: angle, rpm, box_remaining: n, prev_count: prev, fed: fed.update(n) };
         prev = Some(count);
         (x, count)
     })
@@ -126,6 +150,25 @@ pub fn design_run(
     c.chain.speed_mps = rpm / 60.0 * c.chain.sprocket_teeth as f64 * c.chain.pitch_m;
     c.simulation.seed = seed;
     c.counting.stop_at_window_end = true;
+    l
+}
+
+/// A fed design run: [`design_run`] with a feed topping the box up to `level` billets (at up to 15
+/// billets/s, which keeps up with the bars, as the diagnosis's fed runs) for `end_s` of simulated time.
+pub fn fed_design_run(
+    base: &canetwin_meter::config::Loaded<SeedFillingConfig>,
+    angle: f64,
+    rpm: f64,
+    seed: u64,
+    level: u32,
+    end_s: f64,
+) -> canetwin_meter::config::Loaded<SeedFillingConfig> {
+    let mut l = design_run(base, angle, rpm, seed);
+    let c = &mut l.config;
+    c.feed.mode = canetwin_meter::config::FeedMode::Level;
+    c.feed.level = level;
+    c.feed.rate_per_s = c.feed.rate_per_s.max(15.0);
+    c.simulation.end_time_s = end_s;
     l
 }
 
@@ -182,11 +225,25 @@ fn calibrate(a: &Args, base: &canetwin_meter::config::Loaded<SeedFillingConfig>)
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let jobs = a.jobs.unwrap_or(cores).max(1);
     let threads = (cores / jobs).max(1);
+    if !(a.fed_end_time.is_finite() && a.fed_end_time > base.config.chain.start_s) {
+        bail!("--fed-end-time: {} s is not after the chain's start ({} s)", a.fed_end_time, base.config.chain.start_s);
+    }
+    if !(a.feed_rpm.is_finite() && a.feed_rpm > 0.0 && a.feed_rpm <= 300.0) {
+        bail!("--feed-rpm: {} is outside (0, 300]", a.feed_rpm);
+    }
+    // (angle, rpm, seed, feed level)
     let mut work = Vec::new();
     for &angle in &a.angles {
         for &rpm in &a.rpm {
             for k in 0..a.repeats {
-                work.push((angle, rpm, a.seed + k as u64));
+                work.push((angle, rpm, a.seed + k as u64, None));
+            }
+        }
+    }
+    for &level in a.feed_levels.iter().flatten() {
+        for &angle in &a.angles {
+            for k in 0..a.repeats {
+                work.push((angle, a.feed_rpm, a.seed + k as u64, Some(level)));
             }
         }
     }
@@ -194,14 +251,21 @@ fn calibrate(a: &Args, base: &canetwin_meter::config::Loaded<SeedFillingConfig>)
     progress::install_stop_handler();
     let pb = progress::bar(work.len() as u64, a.quiet, "calibrate", "runs");
     let t0 = std::time::Instant::now();
-    let results = crate::pool::run_parallel(work.clone(), jobs, &pb, |(angle, rpm, seed)| {
-        let l = design_run(base, angle, rpm, seed);
-        let dir = a.runs_dir.join(format!("{angle}deg_{rpm}rpm_s{seed}"));
+    let results = crate::pool::run_parallel(work.clone(), jobs, &pb, |(angle, rpm, seed, level)| {
+        let (l, dir) = match level {
+            None => (design_run(base, angle, rpm, seed), a.runs_dir.join(format!("{angle}deg_{rpm}rpm_s{seed}"))),
+            Some(v) => (
+                fed_design_run(base, angle, rpm, seed, v, a.fed_end_time),
+                a.runs_dir.join(format!("{angle}deg_{rpm}rpm_feed{v}_s{seed}")),
+            ),
+        };
         if let Some(reused) = reuse(&dir, angle, rpm, seed, &l.config)? {
-            return Ok(Some(((angle, rpm, seed), reused.0, reused.1)));
+            return Ok(Some(((angle, rpm, seed, level), reused.0, reused.1)));
         }
-        let r = run_into(&l, &dir, Some(threads), None, None, true)
-            .map_err(|e| e.context(format!("run {angle} deg, {rpm} rpm, seed {seed}")))?;
+        let r = run_into(&l, &dir, Some(threads), None, None, true).map_err(|e| {
+            let fed = level.map_or(String::new(), |v| format!(", fed to {v}"));
+            e.context(format!("run {angle} deg, {rpm} rpm, seed {seed}{fed}"))
+        })?;
         if r.interrupted {
             return Ok(None);
         }
@@ -218,39 +282,68 @@ fn calibrate(a: &Args, base: &canetwin_meter::config::Loaded<SeedFillingConfig>)
             csv.push_str(&format!("{n},{f}\n"));
         }
         write_atomic(&dir.join(BAR_FORCE_CSV), csv.as_bytes())?;
-        let data = run_data(angle, rpm, r.outcome.events.iter().map(|e| (e.count, e.box_remaining)));
-        Ok(Some(((angle, rpm, seed), data, force)))
+        let fed = FedLatch::of(&l.config.feed);
+        let data = run_data(angle, rpm, fed, r.outcome.events.iter().map(|e| (e.count, e.box_remaining)));
+        Ok(Some(((angle, rpm, seed, level), data, force)))
     })?;
     pb.finish_and_clear();
     if progress::interrupted() {
         bail!("interrupted: {} of {} calibration runs finished; nothing written", results.len(), work.len());
     }
     let mut results = results;
-    results.sort_by(|x, y| x.0.0.total_cmp(&y.0.0).then(x.0.1.total_cmp(&y.0.1)).then(x.0.2.cmp(&y.0.2)));
+    results.sort_by(|x, y| {
+        (x.0.3.is_some(), x.0.3)
+            .cmp(&(y.0.3.is_some(), y.0.3))
+            .then(x.0.0.total_cmp(&y.0.0))
+            .then(x.0.1.total_cmp(&y.0.1))
+            .then(x.0.2.cmp(&y.0.2))
+    });
     let data: Vec<(FillInputs, u32)> = results.iter().flat_map(|r| r.1.iter().copied()).collect();
     let force: Vec<(f64, f64)> = results.iter().flat_map(|r| r.2.iter().copied()).collect();
     if force.is_empty() {
         bail!("no run has the bars' load (bar_force.csv): run at least one design point afresh");
     }
-    let (model, iterations) = FillModel::fit(&CALIBRATED_FEATURES, &data).map_err(anyhow::Error::msg)?;
-    let without: Vec<&str> = CALIBRATED_FEATURES.iter().copied().filter(|f| !f.starts_with("prev")).collect();
+    // The fed terms only with fed bars in the data (a column of zeros has no coefficient).
+    let any_fed = data.iter().any(|(x, _)| x.fed);
+    let features: Vec<&str> =
+        CALIBRATED_FEATURES.iter().copied().filter(|f| any_fed || !f.starts_with("fed")).collect();
+    let (model, iterations) = FillModel::fit(&features, &data).map_err(anyhow::Error::msg)?;
+    let without: Vec<&str> = features.iter().copied().filter(|f| !f.starts_with("prev")).collect();
     let (m0, _) = FillModel::fit(&without, &data).map_err(anyhow::Error::msg)?;
     let tail: Vec<f64> = data.iter().filter(|d| d.1 >= 4).map(|d| (d.1 - 4) as f64).collect();
     let tail_mean = if tail.is_empty() { 0.0 } else { tail.iter().sum::<f64>() / tail.len() as f64 };
-    // The load's mean by box level, and its fluctuation about that mean from each run's own series.
-    let mut bar_force = BarForceModel::fit(&force);
-    let residuals: Vec<Vec<f64>> =
-        results.iter().map(|r| r.2.iter().map(|&(n, f)| f - bar_force.force_n(n)).collect()).collect();
+    // The load's mean by box level, draining and fed (a fed run's samples from its feed's start on), and
+    // its fluctuation about that mean from each run's own series.
+    let fed_flags: Vec<Vec<bool>> = results
+        .iter()
+        .map(|r| {
+            let mut latch = r.0.3.map_or(FedLatch::OFF, |v| FedLatch::level(v as f64));
+            r.2.iter().map(|&(n, _)| latch.update(n)).collect()
+        })
+        .collect();
+    let split = |want: bool| -> Vec<(f64, f64)> {
+        results
+            .iter()
+            .zip(&fed_flags)
+            .flat_map(|(r, fl)| r.2.iter().zip(fl).filter(|x| *x.1 == want).map(|x| *x.0))
+            .collect()
+    };
+    let mut bar_force = BarForceModel::fit_with_fed(&split(false), &split(true));
+    let residuals: Vec<Vec<f64>> = results
+        .iter()
+        .zip(&fed_flags)
+        .map(|(r, fl)| r.2.iter().zip(fl).map(|(&(n, f), &fed)| f - bar_force.force_fed_n(n, fed)).collect())
+        .collect();
     bar_force.fluctuation = LoadFluctuation::fit(&residuals, canetwin_meter::filling::SERIES_EVERY_S);
     let mut design: Vec<DesignPoint> = Vec::new();
     for r in &results {
-        let (angle, rpm, seed) = r.0;
-        match design.iter_mut().find(|d| d.angle_deg == angle && d.rpm == rpm) {
+        let (angle, rpm, seed, feed_level) = r.0;
+        match design.iter_mut().find(|d| d.angle_deg == angle && d.rpm == rpm && d.feed_level == feed_level) {
             Some(d) => {
                 d.seeds.push(seed);
                 d.bars += r.1.len();
             }
-            None => design.push(DesignPoint { angle_deg: angle, rpm, seeds: vec![seed], bars: r.1.len() }),
+            None => design.push(DesignPoint { angle_deg: angle, rpm, seeds: vec![seed], bars: r.1.len(), feed_level }),
         }
     }
     let file = SurrogateFile {
@@ -283,7 +376,7 @@ fn calibrate(a: &Args, base: &canetwin_meter::config::Loaded<SeedFillingConfig>)
     );
     write_atomic(&a.out, format!("{header}{}", file.to_toml()).as_bytes())?;
     let lr = 2.0 * (file.fit.log_likelihood - file.fit.log_likelihood_without_prev);
-    let df = CALIBRATED_FEATURES.iter().filter(|f| f.starts_with("prev")).count() as u32;
+    let df = features.iter().filter(|f| f.starts_with("prev")).count() as u32;
     println!(
         "calibrated from {} runs, {} bars in {:.0} s: log-likelihood {:.1}; the previous bar's count adds {:.1} \
          (likelihood-ratio χ² = {lr:.1}, {df} df, p = {:.2e}); the bars' load fluctuates by {:.2} N over {:.1} s \
@@ -335,9 +428,16 @@ fn trial_dirs(dirs: &[PathBuf]) -> Result<Vec<PathBuf>> {
 
 /// Held-out validation: per condition (angle, rpm), the DEM's pooled Sq, Se, Sm and count histogram
 /// against the surrogate's, each bar predicted from its own inputs (box level, previous count).
+///
+/// Bars of one DEM run are not independent (a run that jams gives a long stretch of empty bars, and
+/// which runs jam varies with the seed), so besides the binomial standard error every rate gets the
+/// clustered one (runs as clusters, [`cluster_ratio_se`]), and the histogram's chi-square the Rao–Scott
+/// correction for that clustering. Both verdicts are reported; the clustered one is the honest test of
+/// the surrogate against pooled runs. The between-run spread of the rates is compared as well: the
+/// surrogate's own count sequences are drawn along each DEM run's box levels.
 pub fn validate(file: &SurrogateFile, cfg: &SeedFillingConfig, dirs: &[PathBuf]) -> Result<Value> {
-    // (angle, rpm), the bars, the runs.
-    type Group = ((f64, f64), Vec<(FillInputs, u32)>, usize);
+    // (angle, rpm, feed level) and the bars of each of its runs.
+    type Group = ((f64, f64, Option<u32>), Vec<Vec<(FillInputs, u32)>>);
     let mut groups: Vec<Group> = Vec::new();
     for dir in trial_dirs(dirs)? {
         let t = canetwin_trial::Trial::read(&dir)?;
@@ -347,94 +447,211 @@ pub fn validate(file: &SurrogateFile, cfg: &SeedFillingConfig, dirs: &[PathBuf])
         }
         let rpm = (rpm_of(cfg, speeds.iter().sum::<f64>() / speeds.len() as f64) * 10.0).round() / 10.0;
         let angle = t.meta.device.chain_angle_deg;
-        let data = run_data(angle, rpm, t.fills.iter().map(|f| (f.count, f.box_remaining.unwrap_or(0))));
-        match groups.iter_mut().find(|g| g.0 == (angle, rpm)) {
-            Some(g) => {
-                g.1.extend(data);
-                g.2 += 1;
-            }
-            None => groups.push(((angle, rpm), data, 1)),
+        // A run that counted more billets than it loaded was fed: to its median box level (as the diagnosis
+        // reads a measured trial).
+        let boxes: Vec<u32> = t.fills.iter().map(|f| f.box_remaining.unwrap_or(0)).collect();
+        let counted: u64 = t.fills.iter().map(|f| u64::from(f.count)).sum();
+        let level = (counted > u64::from(t.meta.device.billets_loaded.unwrap_or(u32::MAX))).then(|| {
+            let mut v = boxes.clone();
+            v.sort_unstable();
+            v[v.len() / 2]
+        });
+        let fed = level.map_or(FedLatch::OFF, |v| FedLatch::level(v as f64));
+        let data = run_data(angle, rpm, fed, t.fills.iter().map(|f| (f.count, f.box_remaining.unwrap_or(0))));
+        // Runs fed to about the same level (a median of 80 or 81) are one condition.
+        let key = (angle, rpm, level.map(|v| (v + 5) / 10 * 10));
+        match groups.iter_mut().find(|g| g.0 == key) {
+            Some(g) => g.1.push(data),
+            None => groups.push((key, vec![data])),
         }
     }
-    groups.sort_by(|a, b| a.0.0.total_cmp(&b.0.0).then(a.0.1.total_cmp(&b.0.1)));
+    groups
+        .sort_by(|a, b| (a.0.2, a.0.0, a.0.1).partial_cmp(&(b.0.2, b.0.0, b.0.1)).unwrap_or(std::cmp::Ordering::Equal));
     let mut rows = Vec::new();
-    for ((angle, rpm), data, runs) in &groups {
-        let n = data.len() as f64;
-        let mut obs = [0.0f64; CATEGORIES];
-        let mut exp = [0.0f64; CATEGORIES];
-        for (x, c) in data {
-            obs[(*c).min(4) as usize] += 1.0;
-            let p = file.model.probabilities(x);
-            for k in 0..CATEGORIES {
-                exp[k] += p[k];
-            }
-        }
-        let rate = |h: &[f64; CATEGORIES], ks: &[usize]| ks.iter().map(|&k| h[k]).sum::<f64>() / n;
-        let (sq_d, se_d, sm_d) = (rate(&obs, &[1, 2]), rate(&obs, &[0]), rate(&obs, &[3, 4]));
-        let (sq_s, se_s, sm_s) = (rate(&exp, &[1, 2]), rate(&exp, &[0]), rate(&exp, &[3, 4]));
-        let tol = |p: f64| (0.03f64).max(2.0 * (p * (1.0 - p) / n).sqrt());
-        let ok = |d: f64, s: f64| (d - s).abs() <= tol(s);
-        // χ² over the categories, neighbours merged until every expected count is at least 5.
-        let (mut chi2, mut bins, mut acc_o, mut acc_e) = (0.0, 0u32, 0.0, 0.0);
-        for k in 0..CATEGORIES {
-            acc_o += obs[k];
-            acc_e += exp[k];
-            let rest: f64 = exp[k + 1..].iter().sum();
-            if acc_e >= 5.0 && (rest >= 5.0 || k == CATEGORIES - 1) {
-                chi2 += (acc_o - acc_e) * (acc_o - acc_e) / acc_e;
-                bins += 1;
-                acc_o = 0.0;
-                acc_e = 0.0;
-            }
-        }
-        if acc_e > 0.0 {
-            chi2 += (acc_o - acc_e) * (acc_o - acc_e) / acc_e;
-            bins += 1;
-        }
-        let df = bins.saturating_sub(1).max(1);
-        let p_value = chi_square_sf(chi2, df);
-        rows.push(json!({
-            "angle_deg": angle, "rpm": rpm, "runs": runs, "bars": data.len(),
-            "dem": {"sq": sq_d, "se": se_d, "sm": sm_d, "histogram": obs},
-            "surrogate": {"sq": sq_s, "se": se_s, "sm": sm_s, "histogram": exp},
-            "tolerance": {"sq": tol(sq_s), "se": tol(se_s), "sm": tol(sm_s)},
-            "rates_agree": ok(sq_d, sq_s) && ok(se_d, se_s) && ok(sm_d, sm_s),
-            "chi_square": chi2, "chi_square_df": df, "chi_square_p": p_value,
-            "histogram_passes": p_value >= 0.05,
-            "pooled_enough": data.len() >= 1000,
-        }));
+    for ((angle, rpm, level), runs) in &groups {
+        let mut row = validate_condition(&file.model, *angle, *rpm, runs);
+        row["feed_level"] = json!(level);
+        rows.push(row);
     }
     Ok(json!({
         "surrogate_config_sha256": file.config_sha256,
-        "criteria": "rates within max(3 points, 2 standard errors); histogram chi-square p >= 0.05 (bins merged to expected >= 5); at least 1000 bars per condition",
+        "criteria": "rates within max(3 points, 2 standard errors); histogram chi-square p >= 0.05 (bins merged to expected >= 5); at least 1000 bars per condition. The verdict uses the clustered standard errors and the Rao-Scott corrected chi-square (runs as clusters); the binomial ones are reported beside them",
         "conditions": rows,
     }))
 }
 
+/// Replicates of the surrogate's own count sequence per DEM run, for the between-run spread.
+const SPREAD_REPLICATES: u64 = 40;
+
+/// Category counts (0, 1, 2, 3, 4+).
+type Hist = [f64; CATEGORIES];
+
+/// One condition of [`validate`]: its runs' bars against the model.
+fn validate_condition(model: &FillModel, angle: f64, rpm: f64, runs: &[Vec<(FillInputs, u32)>]) -> Value {
+    use rand::{Rng, SeedableRng};
+    // Per run: observed and expected category counts, and its bars.
+    let per_run: Vec<(Hist, Hist, f64)> = runs
+        .iter()
+        .map(|run| {
+            let (mut o, mut e) = ([0.0; CATEGORIES], [0.0; CATEGORIES]);
+            for (x, c) in run {
+                o[(*c).min(4) as usize] += 1.0;
+                for (ek, pk) in e.iter_mut().zip(model.probabilities(x)) {
+                    *ek += pk;
+                }
+            }
+            (o, e, run.len() as f64)
+        })
+        .collect();
+    let sizes: Vec<f64> = per_run.iter().map(|r| r.2).collect();
+    let n: f64 = sizes.iter().sum();
+    let mut obs = [0.0; CATEGORIES];
+    let mut exp = [0.0; CATEGORIES];
+    for (o, e, _) in &per_run {
+        for k in 0..CATEGORIES {
+            obs[k] += o[k];
+            exp[k] += e[k];
+        }
+    }
+    let sum = |h: &Hist, ks: &[usize]| ks.iter().map(|&k| h[k]).sum::<f64>();
+    // The clustered SE of (DEM − surrogate) for the categories `ks`.
+    let clustered = |ks: &[usize]| {
+        let a: Vec<f64> = per_run.iter().map(|(o, e, _)| sum(o, ks) - sum(e, ks)).collect();
+        cluster_ratio_se(&a, &sizes)
+    };
+    let binomial = |p: f64| (p * (1.0 - p) / n).sqrt();
+    // Per-run rates of a draw or of the DEM, for the spread.
+    let rates_of = |counts: &[u32]| -> [f64; 3] {
+        let m = counts.len().max(1) as f64;
+        let c = |f: &dyn Fn(u32) -> bool| counts.iter().filter(|&&k| f(k)).count() as f64 / m;
+        [c(&|k| k == 1 || k == 2), c(&|k| k == 0), c(&|k| k >= 3)]
+    };
+    let dem_runs: Vec<[f64; 3]> =
+        runs.iter().map(|run| rates_of(&run.iter().map(|(_, c)| *c).collect::<Vec<_>>())).collect();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(20_261_214);
+    let mut sur_runs: Vec<[f64; 3]> = Vec::new();
+    for run in runs {
+        for _ in 0..SPREAD_REPLICATES {
+            let mut prev = None;
+            let counts: Vec<u32> = run
+                .iter()
+                .map(|(x, _)| {
+                    let k = model.draw_category(&FillInputs { prev_count: prev, ..*x }, rng.random::<f64>());
+                    prev = Some(k);
+                    k
+                })
+                .collect();
+            sur_runs.push(rates_of(&counts));
+        }
+    }
+    let spread = |v: &[[f64; 3]], i: usize| sample_sd(&v.iter().map(|r| r[i]).collect::<Vec<_>>());
+    let mut rates = serde_json::Map::new();
+    let (mut agree_binomial, mut agree_clustered) = (true, true);
+    for (i, (name, ks)) in [("sq", &[1usize, 2][..]), ("se", &[0][..]), ("sm", &[3, 4][..])].into_iter().enumerate() {
+        let (d, s) = (sum(&obs, ks) / n, sum(&exp, ks) / n);
+        let (se_b, se_c) = (binomial(s), clustered(ks));
+        let tol_b = (0.03f64).max(2.0 * se_b);
+        // Never more lenient than the binomial test (a clustered SE from few runs can come out small).
+        let tol_c = (0.03f64).max(2.0 * se_c.max(se_b));
+        agree_binomial &= (d - s).abs() <= tol_b;
+        agree_clustered &= (d - s).abs() <= tol_c;
+        rates.insert(
+            name.into(),
+            json!({
+                "dem": d, "surrogate": s, "difference": d - s,
+                "se_binomial": se_b, "se_clustered": se_c,
+                "tolerance_binomial": tol_b, "tolerance_clustered": tol_c,
+                "between_run_sd_dem": spread(&dem_runs, i), "between_run_sd_surrogate": spread(&sur_runs, i),
+            }),
+        );
+    }
+    // χ² over the categories, neighbours merged until every expected count is at least 5.
+    let mut bins: Vec<Vec<usize>> = Vec::new();
+    let (mut cur, mut acc_e) = (Vec::new(), 0.0);
+    for k in 0..CATEGORIES {
+        cur.push(k);
+        acc_e += exp[k];
+        let rest: f64 = exp[k + 1..].iter().sum();
+        if acc_e >= 5.0 && (rest >= 5.0 || k == CATEGORIES - 1) {
+            bins.push(std::mem::take(&mut cur));
+            acc_e = 0.0;
+        }
+    }
+    if !cur.is_empty() {
+        match bins.last_mut() {
+            Some(last) => last.extend(cur),
+            None => bins.push(cur),
+        }
+    }
+    let chi2: f64 = bins
+        .iter()
+        .map(|b| {
+            let (o, e) = (sum(&obs, b), sum(&exp, b));
+            if e > 0.0 { (o - e) * (o - e) / e } else { 0.0 }
+        })
+        .sum();
+    let p_bins: Vec<f64> = bins.iter().map(|b| sum(&exp, b) / n).collect();
+    let deff: Vec<f64> = bins
+        .iter()
+        .zip(&p_bins)
+        .map(|(b, &p)| {
+            let v = binomial(p).powi(2);
+            if v > 0.0 { clustered(b).powi(2) / v } else { 1.0 }
+        })
+        .collect();
+    let delta = rao_scott_factor(&p_bins, &deff);
+    let df = (bins.len() as u32).saturating_sub(1).max(1);
+    let p_value = chi_square_sf(chi2, df);
+    let p_rs = chi_square_sf(chi2 / delta, df);
+    json!({
+        "angle_deg": angle, "rpm": rpm, "runs": runs.len(), "bars": n as usize,
+        "dem": {"sq": rates["sq"]["dem"], "se": rates["se"]["dem"], "sm": rates["sm"]["dem"], "histogram": obs},
+        "surrogate": {"sq": rates["sq"]["surrogate"], "se": rates["se"]["surrogate"], "sm": rates["sm"]["surrogate"], "histogram": exp},
+        "tolerance": {"sq": rates["sq"]["tolerance_clustered"], "se": rates["se"]["tolerance_clustered"], "sm": rates["sm"]["tolerance_clustered"]},
+        "rates": rates,
+        "rates_agree": agree_clustered,
+        "rates_agree_binomial": agree_binomial,
+        "chi_square": chi2, "chi_square_df": df, "chi_square_p": p_value,
+        "design_effect": delta, "chi_square_rao_scott_p": p_rs,
+        "histogram_passes": p_rs >= 0.05,
+        "histogram_passes_binomial": p_value >= 0.05,
+        "pooled_enough": n >= 1000.0,
+    })
+}
+
 fn validation_table(v: &Value) -> String {
-    let mut s =
-        String::from("angle  rpm   bars   Sq DEM/sur     Se DEM/sur     Sm DEM/sur     chi2 (df) p      verdict\n");
+    let mut s = String::from(
+        "angle  rpm  fed  runs  bars   Sq DEM/sur (tol)     Se DEM/sur (tol)     Sm DEM/sur (tol)     chi2 (df) p  p(RS)  \
+         run sd Se DEM/sur  verdict (binomial)\n",
+    );
+    let pass = |r: &Value, rates: &str, hist: &str| match (r[rates].as_bool(), r[hist].as_bool()) {
+        (Some(true), Some(true)) if r["pooled_enough"].as_bool() == Some(true) => "pass",
+        (Some(true), Some(true)) => "pass (under 1000 bars)",
+        _ => "FAIL",
+    };
     for r in v["conditions"].as_array().into_iter().flatten() {
-        let f = |k: &str, m: &str| r[k][m].as_f64().unwrap_or(f64::NAN) * 100.0;
+        let pct = |k: &str, m: &str| r["rates"][k][m].as_f64().unwrap_or(f64::NAN) * 100.0;
+        let rate = |k: &str| {
+            format!("{:5.1}/{:5.1} ({:4.1})", pct(k, "dem"), pct(k, "surrogate"), pct(k, "tolerance_clustered"))
+        };
         s.push_str(&format!(
-            "{:5.1} {:5.1} {:6}   {:5.1}/{:5.1}    {:5.1}/{:5.1}    {:5.1}/{:5.1}    {:6.2} ({}) {:.3}  {}\n",
+            "{:5.1} {:5.1} {:>4} {:4} {:5}   {}   {}   {}   {:6.2} ({}) {:.3} {:.3}  {:4.1}/{:4.1}        {} ({})\n",
             r["angle_deg"].as_f64().unwrap_or(0.0),
             r["rpm"].as_f64().unwrap_or(0.0),
+            r["feed_level"].as_u64().map_or("-".to_string(), |v| v.to_string()),
+            r["runs"],
             r["bars"],
-            f("dem", "sq"),
-            f("surrogate", "sq"),
-            f("dem", "se"),
-            f("surrogate", "se"),
-            f("dem", "sm"),
-            f("surrogate", "sm"),
+            rate("sq"),
+            rate("se"),
+            rate("sm"),
             r["chi_square"].as_f64().unwrap_or(0.0),
             r["chi_square_df"],
             r["chi_square_p"].as_f64().unwrap_or(0.0),
-            match (r["rates_agree"].as_bool(), r["histogram_passes"].as_bool(), r["pooled_enough"].as_bool()) {
-                (Some(true), Some(true), Some(true)) => "pass",
-                (Some(true), Some(true), _) => "pass (under 1000 bars)",
-                _ => "FAIL",
-            }
+            r["chi_square_rao_scott_p"].as_f64().unwrap_or(0.0),
+            pct("se", "between_run_sd_dem"),
+            pct("se", "between_run_sd_surrogate"),
+            pass(r, "rates_agree", "histogram_passes"),
+            pass(r, "rates_agree_binomial", "histogram_passes_binomial"),
         ));
     }
     s

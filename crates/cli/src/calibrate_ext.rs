@@ -206,7 +206,7 @@ pub fn calibrate_extensions(
         let obs: Vec<Obs> = rows
             .into_iter()
             .map(|(count, n, bar)| {
-                let x = FillInputs { angle_deg: angle, rpm, box_remaining: n as f64, prev_count: prev };
+                let x = FillInputs { angle_deg: angle, rpm, box_remaining: n as f64, prev_count: prev, fed: false };
                 prev = Some(count);
                 (x, count, bar, ext.clone())
             })

@@ -228,7 +228,12 @@ fn calibrate_writes_a_surrogate_the_twin_can_use() {
     for k in ["sq", "se", "sm"] {
         let (d, s) = (c["dem"][k].as_f64().unwrap(), c["surrogate"][k].as_f64().unwrap());
         assert!((d - s).abs() < 0.1, "{k}: {d} vs {s}");
+        // Two runs: a clustered standard error and both runs' spread exist.
+        let r = &c["rates"][k];
+        assert!(r["se_clustered"].as_f64().unwrap().is_finite(), "{r}");
+        assert!(r["between_run_sd_surrogate"].as_f64().unwrap() >= 0.0, "{r}");
     }
+    assert!(c["design_effect"].as_f64().unwrap() >= 1.0 && c["chi_square_rao_scott_p"].as_f64().is_some(), "{c}");
     // A bad flag is an error, not a panic.
     let o = bin().args(["calibrate", "--rpm", "0", "--out"]).arg(out.join("x.toml")).output().unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--rpm"));

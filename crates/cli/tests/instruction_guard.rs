@@ -37,7 +37,7 @@ fn instructions(dir: &Path, tag: &str, args: &[&str]) -> u64 {
     let text = std::fs::read_to_string(&out_file).unwrap();
     text.lines()
         .find_map(|l| l.strip_prefix("summary:").or_else(|| l.strip_prefix("totals:")))
-        .and_then(|v| v.trim().split_whitespace().next()?.parse().ok())
+        .and_then(|v| v.split_whitespace().next()?.parse().ok())
         .unwrap_or_else(|| panic!("no instruction total in {}", out_file.display()))
 }
 

@@ -1,6 +1,7 @@
 //! What a trial folder gives the diagnosis: the counted bars with the inputs the fill model is conditioned
 //! on, the Hall intervals, and the drive samples of steady running.
 
+use canetwin_meter::surrogate::FedLatch;
 use canetwin_trial::Trial;
 
 /// One counted bar.
@@ -20,6 +21,9 @@ pub struct Bar {
     pub prev: Option<u32>,
     /// Phase of the drive wheel's revolution when it crossed (0 … 1).
     pub wheel_phase: f64,
+    /// Whether a feed was topping the box up: in a trial that counted more billets than it loaded,
+    /// from the first bar at or below the median box level on ([`FedLatch`]).
+    pub fed: bool,
 }
 
 /// Steady-running drive samples.
@@ -138,7 +142,7 @@ impl Observed {
         let loaded = m.device.billets_loaded.unwrap_or(200);
         let mut taken = 0u64;
         let mut prev = None;
-        let bars = trial
+        let mut bars: Vec<Bar> = trial
             .fills
             .iter()
             .map(|f| {
@@ -150,12 +154,19 @@ impl Observed {
                     box_remaining: f.box_remaining.map_or((loaded as f64 - taken as f64).max(0.0), f64::from),
                     prev,
                     wheel_phase: interpolate(&revs, f.t_s).unwrap_or(0.0).rem_euclid(1.0),
+                    fed: false,
                 };
                 taken += u64::from(f.count);
                 prev = Some(f.count);
                 b
             })
             .collect();
+        if bars.iter().map(|b| u64::from(b.count)).sum::<u64>() > u64::from(loaded) {
+            let mut latch = FedLatch::level(median_box_of(&bars, loaded));
+            for b in &mut bars {
+                b.fed = latch.update(b.box_remaining);
+            }
+        }
         let stopped_at_s = if trial.drive.is_some() { stopped_at(&speed_t, start + SETTLE_S) } else { None };
         let until = stopped_at_s.map_or(f64::INFINITY, |t| t - STALL_MARGIN_S);
         let hall_s: Vec<f64> =
@@ -220,10 +231,15 @@ impl Observed {
 
     /// Median billets in the box over the counted bars.
     pub fn median_box(&self) -> f64 {
-        let mut v: Vec<f64> = self.bars.iter().map(|b| b.box_remaining).collect();
-        v.sort_by(f64::total_cmp);
-        v.get(v.len() / 2).copied().unwrap_or(f64::from(self.billets))
+        median_box_of(&self.bars, self.billets)
     }
+}
+
+/// The upper median of the bars' box levels (`loaded` without bars).
+fn median_box_of(bars: &[Bar], loaded: u32) -> f64 {
+    let mut v: Vec<f64> = bars.iter().map(|b| b.box_remaining).collect();
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(f64::from(loaded))
 }
 
 /// Linear interpolation in time-ordered samples; clamped at the ends; None without samples.

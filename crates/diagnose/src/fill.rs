@@ -37,6 +37,7 @@ impl FillContext<'_> {
             rpm: bar.rpm,
             box_remaining: bar.box_remaining,
             prev_count: bar.prev,
+            fed: bar.fed,
         };
         let p = self.model.model.probabilities_shifted(&x, shift);
         let e = MISCOUNT;

@@ -1,4 +1,5 @@
-//! Small statistics helpers: mean, sample standard deviation, median, least-squares line.
+//! Small statistics helpers: mean, sample standard deviation, median, least-squares line, chi-square
+//! tail, and the clustered standard error and Rao–Scott correction for pooled runs.
 
 use canetwin_dem::math::Real;
 
@@ -140,6 +141,66 @@ pub fn gamma_q(a: Real, x: Real) -> Real {
 /// P(χ² ≥ x) with `df` degrees of freedom.
 pub fn chi_square_sf(x: Real, df: u32) -> Real {
     gamma_q(0.5 * df as Real, 0.5 * x)
+}
+
+/// Standard error of a pooled difference d = Σ a_r / Σ n_r over R clusters (runs), by the ratio
+/// estimator's linearisation: SE² = R/(R − 1) · Σ (a_r − d n_r)² / (Σ n_r)².
+///
+/// `a[r]` is cluster r's sum (e.g. observed minus expected bars in a category), `n[r]` its size (bars).
+/// Bars of one run share the run's state (a DEM run that jams gives a long stretch of empty bars), so
+/// they are not independent; this standard error includes the between-run variance that the binomial
+/// √(p(1 − p)/N) leaves out. NaN with fewer than 2 clusters or no bars.
+pub fn cluster_ratio_se(a: &[Real], n: &[Real]) -> Real {
+    let r = a.len().min(n.len());
+    let total: Real = n[..r].iter().sum();
+    if r < 2 || total <= 0.0 {
+        return Real::NAN;
+    }
+    let d = a[..r].iter().sum::<Real>() / total;
+    let ss: Real = a[..r].iter().zip(&n[..r]).map(|(ar, nr)| (ar - d * nr).powi(2)).sum();
+    (r as Real / (r - 1) as Real * ss).sqrt() / total
+}
+
+/// The first-order Rao–Scott correction of a goodness-of-fit chi-square for clustered counts:
+/// δ̄ = Σ_k (1 − p_k) deff_k / (K − 1), where p_k are the expected proportions of the K bins and deff_k
+/// each bin's design effect (clustered variance of its proportion over the binomial one). Divide the
+/// Pearson χ² by δ̄ and refer it to χ² with K − 1 degrees of freedom (Rao & Scott 1981, J. Am. Stat.
+/// Assoc. 76, 221). Floored at 1: only overdispersion is corrected. 1 for fewer than 2 bins.
+pub fn rao_scott_factor(p: &[Real], deff: &[Real]) -> Real {
+    let k = p.len().min(deff.len());
+    if k < 2 {
+        return 1.0;
+    }
+    let s: Real = p[..k].iter().zip(&deff[..k]).map(|(pk, dk)| (1.0 - pk) * dk).sum();
+    (s / (k - 1) as Real).max(1.0)
+}
+
+#[cfg(test)]
+mod cluster_tests {
+    use super::*;
+
+    /// Equal clusters: the ratio estimator's SE is the SE of the mean of the cluster rates, s/√R.
+    #[test]
+    fn equal_clusters_give_the_se_of_the_mean_of_their_rates() {
+        let rates = [0.2, 0.5, 0.3, 0.6];
+        let n = [100.0; 4];
+        let a: Vec<Real> = rates.iter().map(|r| r * 100.0).collect();
+        let expect = sample_sd(&rates) / 2.0;
+        assert!((cluster_ratio_se(&a, &n) - expect).abs() < 1e-12, "{} vs {expect}", cluster_ratio_se(&a, &n));
+        assert!(cluster_ratio_se(&a[..1], &n[..1]).is_nan());
+    }
+
+    /// No between-cluster variance: zero clustered SE; and the Rao–Scott factor on known design effects.
+    #[test]
+    fn clusters_without_between_run_variance_keep_the_binomial_se() {
+        // 10 clusters of 100 bars, each with exactly 30 successes: no between-cluster variance at all.
+        let a = [30.0; 10];
+        let n = [100.0; 10];
+        assert_eq!(cluster_ratio_se(&a, &n), 0.0);
+        assert_eq!(rao_scott_factor(&[0.3, 0.7], &[0.0, 0.0]), 1.0);
+        // Design effects of 4 in both bins of a 2-bin table: δ̄ = (0.7·4 + 0.3·4)/1 = 4.
+        assert!((rao_scott_factor(&[0.3, 0.7], &[4.0, 4.0]) - 4.0).abs() < 1e-12);
+    }
 }
 
 #[cfg(test)]

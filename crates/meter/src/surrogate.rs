@@ -29,13 +29,59 @@ pub struct FillInputs {
     pub box_remaining: f64,
     /// The previous counted bar's count (None for the first bar of a run).
     pub prev_count: Option<u32>,
+    /// Whether a feed is topping the box up ([`FedLatch`]): billets then keep arriving on the bed from
+    /// above, which keeps it moving, where a draining box can bridge and leave the bars empty.
+    pub fed: bool,
+}
+
+/// Whether a feed tops the box up, bar by bar: on from the chain's start for a feed at a rate, and from
+/// the first bar at or below the level for a feed to a level (above it the feed adds nothing and the box
+/// drains); off without a feed. The same rule for the DEM runs, the surrogate and measured trials (where
+/// the level is the trial's median box level).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FedLatch {
+    level: Option<f64>,
+    on: bool,
+}
+
+impl FedLatch {
+    /// No feed.
+    pub const OFF: FedLatch = FedLatch { level: None, on: false };
+
+    /// The latch of a `[feed]` section.
+    pub fn of(feed: &crate::config::Feed) -> Self {
+        match feed.mode {
+            crate::config::FeedMode::Off => Self::OFF,
+            crate::config::FeedMode::Rate => FedLatch { level: None, on: true },
+            crate::config::FeedMode::Level => Self::level(feed.level as f64),
+        }
+    }
+
+    /// A feed to `level` billets.
+    pub fn level(level: f64) -> Self {
+        FedLatch { level: Some(level), on: false }
+    }
+
+    /// Whether the latch is on (as of its last update).
+    pub fn is_on(&self) -> bool {
+        self.on
+    }
+
+    /// Whether the bar that sees `box_remaining` billets is fed.
+    pub fn update(&mut self, box_remaining: f64) -> bool {
+        if let Some(l) = self.level {
+            self.on |= box_remaining <= l;
+        }
+        self.on
+    }
 }
 
 /// The features the model knows, by name: each maps the inputs to a number of order 1. With a = (θ −
 /// 112°)/15°, v = (rpm − 90)/30, f = billets in the box / 200 and the previous count c: `angle` a,
 /// `speed` v, `fill` f, `fill2` f², `fill3` f³, `angle_fill` a f, `speed_fill` v f, `angle2` a², `speed2`
-/// v², `prev` min(c, 4)/4, `prev0` [c = 0], `prev_hi` [c ≥ 3], `prev0_fill` [c = 0] f.
-pub const KNOWN_FEATURES: [&str; 13] = [
+/// v², `prev` min(c, 4)/4, `prev0` [c = 0], `prev_hi` [c ≥ 3], `prev0_fill` [c = 0] f, and with the fed
+/// indicator F ([`FillInputs::fed`]) `fed` F, `fed_fill` F f, `fed_angle` F a, `fed_prev0` F [c = 0].
+pub const KNOWN_FEATURES: [&str; 17] = [
     "angle",
     "speed",
     "fill",
@@ -49,12 +95,17 @@ pub const KNOWN_FEATURES: [&str; 13] = [
     "prev0",
     "prev_hi",
     "prev0_fill",
+    "fed",
+    "fed_fill",
+    "fed_angle",
+    "fed_prev0",
 ];
 
 /// The features `canetwin calibrate` fits. Chosen on held-out DEM runs (112° and 117° at 75 and 90 rpm):
 /// the indicator terms of the previous count capture the runs of empty bars when the bed jams; more
 /// speed terms only fitted the calibration runs' noise.
-pub const CALIBRATED_FEATURES: [&str; 12] = [
+/// The `fed*` terms are fitted only when the design has fed runs (`--feed-levels`).
+pub const CALIBRATED_FEATURES: [&str; 16] = [
     "angle",
     "speed",
     "fill",
@@ -67,6 +118,10 @@ pub const CALIBRATED_FEATURES: [&str; 12] = [
     "prev0",
     "prev_hi",
     "prev0_fill",
+    "fed",
+    "fed_fill",
+    "fed_angle",
+    "fed_prev0",
 ];
 
 /// Reference values that centre and scale the inputs (so the coefficients are comparable).
@@ -96,6 +151,10 @@ fn feature(name: &str, x: &FillInputs, prev_default: f64) -> f64 {
         "prev0" => x.prev_count.map_or(0.2, |c| f64::from(c == 0)),
         "prev_hi" => x.prev_count.map_or(0.3, |c| f64::from(c >= 3)),
         "prev0_fill" => x.prev_count.map_or(0.2, |c| f64::from(c == 0)) * f,
+        "fed" => f64::from(x.fed),
+        "fed_fill" => f64::from(x.fed) * f,
+        "fed_angle" => f64::from(x.fed) * a,
+        "fed_prev0" => f64::from(x.fed) * x.prev_count.map_or(0.2, |c| f64::from(c == 0)),
         _ => 0.0,
     }
 }
@@ -377,6 +436,10 @@ fn bfgs(x: &mut [f64], f: impl Fn(&[f64]) -> (f64, Vec<f64>), max_iter: usize) -
 pub struct BarForceModel {
     /// Coefficients a, b, c (N).
     pub coefficients: [f64; 3],
+    /// Coefficients a, b, c (N) of a fed box ([`FillInputs::fed`]), fitted to the fed runs' samples
+    /// (absent: the draining box's also when fed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fed_coefficients: Option<[f64; 3]>,
     /// The fluctuation about the mean (absent in files calibrated before it: none).
     #[serde(default, skip_serializing_if = "LoadFluctuation::is_none")]
     pub fluctuation: LoadFluctuation,
@@ -488,11 +551,27 @@ impl LoadFluctuation {
 }
 
 impl BarForceModel {
-    /// Mean bar force (N) with `box_remaining` billets in the box; never negative.
+    /// Mean bar force (N) with `box_remaining` billets in a draining box; never negative.
     pub fn force_n(&self, box_remaining: f64) -> f64 {
-        let f = box_remaining / FILL_S;
-        let [a, b, c] = self.coefficients;
-        (a + b * f + c * f * f).max(0.0)
+        quadratic(&self.coefficients, box_remaining)
+    }
+
+    /// Mean bar force (N) with `box_remaining` billets in the box, fed or draining; never negative.
+    pub fn force_fed_n(&self, box_remaining: f64, fed: bool) -> f64 {
+        match (fed, &self.fed_coefficients) {
+            (true, Some(c)) => quadratic(c, box_remaining),
+            _ => self.force_n(box_remaining),
+        }
+    }
+
+    /// Least-squares fit to (billets in the box, mean force (N)) samples of a draining box, and of a fed
+    /// one (`fed` empty: none).
+    pub fn fit_with_fed(draining: &[(f64, f64)], fed: &[(f64, f64)]) -> Self {
+        let mut m = Self::fit(draining);
+        if fed.len() >= 3 {
+            m.fed_coefficients = Some(Self::fit(fed).coefficients);
+        }
+        m
     }
 
     /// Least-squares fit to (billets in the box, mean force (N)) samples.
@@ -509,8 +588,14 @@ impl BarForceModel {
             let mean = samples.iter().map(|s| s.1).sum::<f64>() / samples.len().max(1) as f64;
             nalgebra::Vector3::new(mean, 0.0, 0.0)
         });
-        Self { coefficients: [sol[0], sol[1], sol[2]], fluctuation: LoadFluctuation::default() }
+        Self { coefficients: [sol[0], sol[1], sol[2]], fed_coefficients: None, fluctuation: LoadFluctuation::default() }
     }
+}
+
+/// a + b f + c f² with f = billets / 200, never negative.
+fn quadratic(&[a, b, c]: &[f64; 3], box_remaining: f64) -> f64 {
+    let f = box_remaining / FILL_S;
+    (a + b * f + c * f * f).max(0.0)
 }
 
 /// One condition of the calibration design.
@@ -525,6 +610,9 @@ pub struct DesignPoint {
     pub seeds: Vec<u64>,
     /// Bars counted over those runs.
     pub bars: usize,
+    /// The feed's level (billets) when the runs were fed (absent: the box drained).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub feed_level: Option<u32>,
 }
 
 /// A calibrated surrogate: the file `canetwin calibrate` writes and the twin's surrogate fidelity reads.
@@ -861,9 +949,19 @@ mod tests {
     }
 
     #[test]
+    fn the_fed_latch_follows_the_feed() {
+        let mut l = FedLatch::level(80.0);
+        assert_eq!([190.0, 120.0, 80.0, 95.0].map(|b| l.update(b)), [false, false, true, true]);
+        let mut off = FedLatch::of(&crate::config::Feed::default());
+        assert!(!off.update(0.0), "the default feed is off");
+        let rate = crate::config::Feed { mode: crate::config::FeedMode::Rate, ..Default::default() };
+        assert!(FedLatch::of(&rate).update(200.0), "a feed at a rate feeds from the start");
+    }
+
+    #[test]
     fn probabilities_sum_to_one_and_move_with_eta() {
         let m = truth();
-        let x = FillInputs { angle_deg: 117.0, rpm: 90.0, box_remaining: 100.0, prev_count: Some(1) };
+        let x = FillInputs { angle_deg: 117.0, rpm: 90.0, box_remaining: 100.0, prev_count: Some(1), fed: false };
         let p = m.probabilities(&x);
         assert!((p.iter().sum::<f64>() - 1.0).abs() < 1e-12);
         let fuller = FillInputs { box_remaining: 200.0, ..x };
@@ -880,8 +978,13 @@ mod tests {
             let angle = [97.0, 107.0, 117.0, 127.0][rng.random_range(0..4)];
             let mut prev = None;
             for k in 0..100 {
-                let x =
-                    FillInputs { angle_deg: angle, rpm: 90.0, box_remaining: 200.0 - 2.0 * k as f64, prev_count: prev };
+                let x = FillInputs {
+                    angle_deg: angle,
+                    rpm: 90.0,
+                    box_remaining: 200.0 - 2.0 * k as f64,
+                    prev_count: prev,
+                    fed: false,
+                };
                 let c = m.draw_category(&x, rng.random());
                 data.push((x, c));
                 prev = Some(c);
@@ -923,8 +1026,12 @@ mod tests {
             billets: 200,
             tail_mean: 0.5,
             model: truth(),
-            bar_force: BarForceModel { coefficients: [1.0, 2.0, 0.0], fluctuation: LoadFluctuation::default() },
-            design: vec![DesignPoint { angle_deg: 117.0, rpm: 90.0, seeds: vec![1, 2], bars: 170 }],
+            bar_force: BarForceModel {
+                coefficients: [1.0, 2.0, 0.0],
+                fed_coefficients: None,
+                fluctuation: LoadFluctuation::default(),
+            },
+            design: vec![DesignPoint { angle_deg: 117.0, rpm: 90.0, seeds: vec![1, 2], bars: 170, feed_level: None }],
             fit: FitReport { bars: 170, log_likelihood: -200.0, log_likelihood_without_prev: -210.0, iterations: 30 },
             extensions: ExtensionEffects {
                 defective_rake_bar: Some(DefectEffect { shift_per_cm: -0.8, bars: 40 }),

@@ -17,7 +17,7 @@ use canetwin_meter::config::{FeedMode, SeedFillingConfig};
 use canetwin_meter::counter::{FillCounter, FillEvent};
 use canetwin_meter::device::{Device, DeviceError};
 use canetwin_meter::filling::build_device;
-use canetwin_meter::surrogate::{Baseline, FillInputs, SurrogateFile};
+use canetwin_meter::surrogate::{Baseline, FedLatch, FillInputs, SurrogateFile};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::collections::VecDeque;
@@ -38,6 +38,8 @@ pub struct SurrogateMeter {
     generated: f64,
     box_remaining: f64,
     prev_count: Option<u32>,
+    /// Whether the feed tops the box up at the current bar.
+    fed: FedLatch,
     feed_tokens: f64,
     rng: ChaCha8Rng,
     /// Counted bars on their way to the top: (chain travel at which they discharge (m), billets).
@@ -73,6 +75,7 @@ impl SurrogateMeter {
             generated: 0.0,
             box_remaining: 0.0,
             prev_count: None,
+            fed: FedLatch::of(&config.feed),
             feed_tokens: 0.0,
             in_transit: VecDeque::new(),
             to_top_m,
@@ -131,6 +134,7 @@ impl MeterModel for SurrogateMeter {
                 rpm: self.rpm(chain.speed_mps),
                 box_remaining: self.box_remaining.floor(),
                 prev_count: self.prev_count,
+                fed: self.fed.update(self.box_remaining.floor()),
             };
             let shift = self.model.extensions.shift(&self.config.extensions, bar as u32, angle, x.rpm, &self.baseline);
             let (u, v): (f64, f64) = (self.rng.random(), self.rng.random());
@@ -174,7 +178,7 @@ impl MeterModel for SurrogateMeter {
             fl.step(&mut self.load_x, self.dt, a, b)
         };
         self.bar_force_n = if chain.speed_mps > 1e-3 && self.box_remaining >= 1.0 {
-            self.model.bar_force.force_n(self.box_remaining) + fluctuation
+            self.model.bar_force.force_fed_n(self.box_remaining, self.fed.is_on()) + fluctuation
         } else {
             0.0
         };
