@@ -8,8 +8,8 @@ use anyhow::{Context, Result, bail};
 use canetwin_meter::config::SeedFillingConfig;
 use canetwin_meter::stats::{chi_square_sf, cluster_ratio_se, rao_scott_factor, sample_sd};
 use canetwin_meter::surrogate::{
-    BarForceModel, CALIBRATED_FEATURES, CATEGORIES, DesignPoint, FORMAT, FedLatch, FillInputs, FillModel, FitReport,
-    LoadFluctuation, SurrogateFile,
+    AngleFluctuation, BarForceModel, CALIBRATED_FEATURES, CALIBRATED_ZERO_FEATURES, CATEGORIES, DesignPoint, FORMAT,
+    FedLatch, FillInputs, FillModel, FitReport, LoadFluctuation, SurrogateFile,
 };
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
@@ -43,6 +43,13 @@ pub struct Args {
     /// Simulated time of a fed run (s); a fed box never empties, so its runs stop here.
     #[arg(long = "fed-end-time", default_value_t = 40.0)]
     fed_end_time: f64,
+    /// Features of the count model (for model selection on held-out runs); default: the calibrated set
+    /// (`CALIBRATED_FEATURES` in crates/meter/src/surrogate.rs; the `fed*` ones only with fed runs).
+    #[arg(long, value_delimiter = ',')]
+    features: Vec<String>,
+    /// Features of the empty-bar hurdle; default: `CALIBRATED_ZERO_FEATURES`; `none`: no hurdle.
+    #[arg(long = "hurdle-features", value_delimiter = ',')]
+    hurdle_features: Vec<String>,
     /// First seed (default 1000: apart from the seeds other runs use).
     #[arg(long, default_value_t = 1000)]
     seed: u64,
@@ -260,7 +267,7 @@ fn calibrate(a: &Args, base: &canetwin_meter::config::Loaded<SeedFillingConfig>)
             ),
         };
         if let Some(reused) = reuse(&dir, angle, rpm, seed, &l.config)? {
-            return Ok(Some(((angle, rpm, seed, level), reused.0, reused.1)));
+            return Ok(Some(((angle, rpm, seed, level), reused.0, reused.1, true)));
         }
         let r = run_into(&l, &dir, Some(threads), None, None, true).map_err(|e| {
             let fed = level.map_or(String::new(), |v| format!(", fed to {v}"));
@@ -284,7 +291,7 @@ fn calibrate(a: &Args, base: &canetwin_meter::config::Loaded<SeedFillingConfig>)
         write_atomic(&dir.join(BAR_FORCE_CSV), csv.as_bytes())?;
         let fed = FedLatch::of(&l.config.feed);
         let data = run_data(angle, rpm, fed, r.outcome.events.iter().map(|e| (e.count, e.box_remaining)));
-        Ok(Some(((angle, rpm, seed, level), data, force)))
+        Ok(Some(((angle, rpm, seed, level), data, force, false)))
     })?;
     pb.finish_and_clear();
     if progress::interrupted() {
@@ -305,11 +312,20 @@ fn calibrate(a: &Args, base: &canetwin_meter::config::Loaded<SeedFillingConfig>)
     }
     // The fed terms only with fed bars in the data (a column of zeros has no coefficient).
     let any_fed = data.iter().any(|(x, _)| x.fed);
-    let features: Vec<&str> =
-        CALIBRATED_FEATURES.iter().copied().filter(|f| any_fed || !f.starts_with("fed")).collect();
-    let (model, iterations) = FillModel::fit(&features, &data).map_err(anyhow::Error::msg)?;
+    let chosen = |given: &[String], default: &[&'static str]| -> Vec<String> {
+        let v: Vec<String> =
+            if given.is_empty() { default.iter().map(|f| f.to_string()).collect() } else { given.to_vec() };
+        v.into_iter().filter(|f| f != "none" && (any_fed || !f.starts_with("fed"))).collect()
+    };
+    let features = chosen(&a.features, &CALIBRATED_FEATURES);
+    let zero_features = chosen(&a.hurdle_features, &CALIBRATED_ZERO_FEATURES);
+    let features: Vec<&str> = features.iter().map(String::as_str).collect();
+    let zero_features: Vec<&str> = zero_features.iter().map(String::as_str).collect();
+    let (model, iterations) =
+        FillModel::fit_with_hurdle(&features, &zero_features, &data).map_err(anyhow::Error::msg)?;
     let without: Vec<&str> = features.iter().copied().filter(|f| !f.starts_with("prev")).collect();
-    let (m0, _) = FillModel::fit(&without, &data).map_err(anyhow::Error::msg)?;
+    let zero_without: Vec<&str> = zero_features.iter().copied().filter(|f| !f.contains("prev")).collect();
+    let (m0, _) = FillModel::fit_with_hurdle(&without, &zero_without, &data).map_err(anyhow::Error::msg)?;
     let tail: Vec<f64> = data.iter().filter(|d| d.1 >= 4).map(|d| (d.1 - 4) as f64).collect();
     let tail_mean = if tail.is_empty() { 0.0 } else { tail.iter().sum::<f64>() / tail.len() as f64 };
     // The load's mean by box level, draining and fed (a fed run's samples from its feed's start on), and
@@ -321,20 +337,32 @@ fn calibrate(a: &Args, base: &canetwin_meter::config::Loaded<SeedFillingConfig>)
             r.2.iter().map(|&(n, _)| latch.update(n)).collect()
         })
         .collect();
-    let split = |want: bool| -> Vec<(f64, f64)> {
-        results
-            .iter()
-            .zip(&fed_flags)
-            .flat_map(|(r, fl)| r.2.iter().zip(fl).filter(|x| *x.1 == want).map(|x| *x.0))
-            .collect()
+    let split = |want: bool| -> Vec<(f64, f64, f64)> {
+        let mut v = Vec::new();
+        for (r, fl) in results.iter().zip(&fed_flags) {
+            v.extend(r.2.iter().zip(fl).filter(|x| *x.1 == want).map(|(&(n, f), _)| (n, r.0.0, f)));
+        }
+        v
     };
     let mut bar_force = BarForceModel::fit_with_fed(&split(false), &split(true));
     let residuals: Vec<Vec<f64>> = results
         .iter()
         .zip(&fed_flags)
-        .map(|(r, fl)| r.2.iter().zip(fl).map(|(&(n, f), &fed)| f - bar_force.force_fed_n(n, fed)).collect())
+        .map(|(r, fl)| r.2.iter().zip(fl).map(|(&(n, f), &fed)| f - bar_force.force_fed_n(n, r.0.0, fed)).collect())
         .collect();
-    bar_force.fluctuation = LoadFluctuation::fit(&residuals, canetwin_meter::filling::SERIES_EVERY_S);
+    let window = canetwin_meter::filling::SERIES_EVERY_S;
+    bar_force.fluctuation = LoadFluctuation::fit(&residuals, window);
+    let mut angles: Vec<f64> = results.iter().map(|r| r.0.0).collect();
+    angles.sort_by(f64::total_cmp);
+    angles.dedup();
+    if angles.len() > 1 {
+        for angle in angles {
+            let at: Vec<Vec<f64>> =
+                results.iter().zip(&residuals).filter(|(r, _)| r.0.0 == angle).map(|(_, v)| v.clone()).collect();
+            let fluctuation = LoadFluctuation::fit(&at, window);
+            bar_force.fluctuation_by_angle.push(AngleFluctuation { angle_deg: angle, fluctuation });
+        }
+    }
     let mut design: Vec<DesignPoint> = Vec::new();
     for r in &results {
         let (angle, rpm, seed, feed_level) = r.0;
@@ -368,15 +396,17 @@ fn calibrate(a: &Args, base: &canetwin_meter::config::Loaded<SeedFillingConfig>)
     }
     let header = format!(
         "# canetwin surrogate fill model, calibrated by `canetwin calibrate` from {} DEM runs ({} bars) of {}\n\
-         # in {:.0} s. Regenerate it when the seed-filling configuration changes (its SHA-256 is below).\n",
+         # ({} of them run by this calibration, the others reused from its runs folder; {:.0} s).\n\
+         # Regenerate it when the seed-filling configuration changes (its SHA-256 is below).\n",
         results.len(),
         data.len(),
         base.source.path,
+        results.iter().filter(|r| !r.3).count(),
         t0.elapsed().as_secs_f64()
     );
     write_atomic(&a.out, format!("{header}{}", file.to_toml()).as_bytes())?;
     let lr = 2.0 * (file.fit.log_likelihood - file.fit.log_likelihood_without_prev);
-    let df = features.iter().filter(|f| f.starts_with("prev")).count() as u32;
+    let df = (features.len() + zero_features.len() - without.len() - zero_without.len()) as u32;
     println!(
         "calibrated from {} runs, {} bars in {:.0} s: log-likelihood {:.1}; the previous bar's count adds {:.1} \
          (likelihood-ratio χ² = {lr:.1}, {df} df, p = {:.2e}); the bars' load fluctuates by {:.2} N over {:.1} s \

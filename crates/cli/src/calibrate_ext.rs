@@ -303,14 +303,18 @@ pub fn calibrate_extensions(
     file.extensions = eff;
     let head: String = text.lines().take_while(|l| l.starts_with('#')).map(|l| format!("{l}\n")).collect();
     let note = format!(
-        "# Extension effects from {} DEM runs with the extensions on ({} angles × {} seeds, 90 rpm) in {:.0} s.\n",
+        "# Extension effects from {} DEM runs with the extensions on ({} angles × {} seeds, 90 rpm; runs found in\n\
+         # the runs folder reused), {:.0} s.\n",
         work.len(),
         angles.len(),
         seeds,
         t0.elapsed().as_secs_f64()
     );
-    let head =
-        head.lines().filter(|l| !l.starts_with("# Extension effects")).map(|l| format!("{l}\n")).collect::<String>();
+    let head = head
+        .lines()
+        .take_while(|l| !l.starts_with("# Extension effects"))
+        .map(|l| format!("{l}\n"))
+        .collect::<String>();
     write_atomic(out, format!("{head}{note}{}", file.to_toml()).as_bytes())?;
     for r in &report {
         println!("{r}");

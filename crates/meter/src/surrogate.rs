@@ -124,6 +124,14 @@ pub const CALIBRATED_FEATURES: [&str; 16] = [
     "fed_prev0",
 ];
 
+/// The features of the empty-bar hurdle ([`FillModel`]) that `canetwin calibrate` fits: whether the bed
+/// jammed at the last bar (by box level, and fed), the chain speed, and whether the box is fed. Chosen on
+/// held-out DEM runs among eight variants (draining: 112° and 117° at 75 and 90 rpm; fed to 90 billets:
+/// 112° and 117°): without the hurdle the model gives too many bars of one billet (the jams' empty bars
+/// pull the whole distribution down); without `speed` it misses the slower chain's multiples; without
+/// `fed` it empties too many bars of a fed box, which does not jam. The `fed*` ones only with fed runs.
+pub const CALIBRATED_ZERO_FEATURES: [&str; 5] = ["prev0", "prev0_fill", "fed_prev0", "speed", "fed"];
+
 /// Reference values that centre and scale the inputs (so the coefficients are comparable).
 const ANGLE_C: f64 = 112.0;
 const ANGLE_S: f64 = 15.0;
@@ -168,7 +176,12 @@ fn sigmoid(z: f64) -> f64 {
     }
 }
 
-/// The ordered-logit fill model.
+/// The ordered-logit fill model, with an optional hurdle for the empty bar.
+///
+/// With F_k = σ(c_k − η): without `zero_features`, P(count ≤ k) = F_k (proportional odds). With them, the
+/// empty bar has its own predictor ζ on top of η, P(0) = σ(c_0 − η − ζ), and the non-empty counts keep the
+/// ordered logit's shape: P(k) = (1 − P(0)) (F_k − F_{k−1}) / (1 − F_0) for k ≥ 1. A bed that jams empties
+/// bars without shifting how many billets the bars that do fill take (ζ = 0 is the plain model).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FillModel {
@@ -180,6 +193,12 @@ pub struct FillModel {
     pub cuts: [f64; 4],
     /// Value of the `prev` feature for the first bar of a run (the calibration data's mean).
     pub prev_default: f64,
+    /// Features of the empty-bar hurdle ζ (absent: none, the plain ordered logit).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub zero_features: Vec<String>,
+    /// Their coefficients, one per feature of `zero_features`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub zero_beta: Vec<f64>,
 }
 
 /// A model fitted to data, with how well it fits.
@@ -207,19 +226,38 @@ impl FillModel {
         self.probabilities_shifted(x, Shift::NONE)
     }
 
+    /// The empty-bar predictor ζ for `x` (0 without `zero_features`).
+    pub fn zeta(&self, x: &FillInputs) -> f64 {
+        self.zero_features.iter().zip(&self.zero_beta).map(|(f, b)| b * feature(f, x, self.prev_default)).sum()
+    }
+
     /// P(count = k) with an extension's shift of the linear predictor and scale of the latent variable:
-    /// P(count ≤ k) = σ((c_k − η − shift) / scale).
+    /// P(count ≤ k) = σ((c_k − η − shift) / scale) (and the hurdle's P(0) = σ((c_0 − η − ζ − shift) / scale)).
     pub fn probabilities_shifted(&self, x: &FillInputs, shift: Shift) -> [f64; CATEGORIES] {
         let eta = self.eta(x) + shift.eta;
         let s = shift.scale.max(1e-6);
         let mut p = [0.0; CATEGORIES];
-        let mut below = 0.0;
-        for k in 0..4 {
+        if self.zero_features.is_empty() {
+            let mut below = 0.0;
+            for k in 0..4 {
+                let c = sigmoid((self.cuts[k] - eta) / s);
+                p[k] = (c - below).max(0.0);
+                below = c;
+            }
+            p[4] = (1.0 - below).max(0.0);
+            return p;
+        }
+        let z0 = (self.cuts[0] - eta - self.zeta(x)) / s;
+        p[0] = sigmoid(z0);
+        // (1 − P(0)) / (1 − F_0), each as σ(−z) for precision.
+        let carry = sigmoid(-z0) / sigmoid(-(self.cuts[0] - eta) / s).max(1e-300);
+        let mut below = sigmoid((self.cuts[0] - eta) / s);
+        for k in 1..4 {
             let c = sigmoid((self.cuts[k] - eta) / s);
-            p[k] = (c - below).max(0.0);
+            p[k] = carry * (c - below).max(0.0);
             below = c;
         }
-        p[4] = (1.0 - below).max(0.0);
+        p[4] = carry * sigmoid(-(self.cuts[3] - eta) / s);
         p
     }
 
@@ -266,7 +304,16 @@ impl FillModel {
     /// Fits the model with `features` to `data` by maximum likelihood (BFGS with an analytic gradient;
     /// cut points parametrised as c_0 and log-increments so that they stay ordered).
     pub fn fit(features: &[&str], data: &[(FillInputs, u32)]) -> Result<(Self, usize), String> {
-        if let Some(f) = features.iter().find(|f| !KNOWN_FEATURES.contains(f)) {
+        Self::fit_with_hurdle(features, &[], data)
+    }
+
+    /// [`FillModel::fit`] with the empty-bar hurdle's `zero_features` (empty: the plain model).
+    pub fn fit_with_hurdle(
+        features: &[&str],
+        zero_features: &[&str],
+        data: &[(FillInputs, u32)],
+    ) -> Result<(Self, usize), String> {
+        if let Some(f) = features.iter().chain(zero_features).find(|f| !KNOWN_FEATURES.contains(f)) {
             return Err(format!("unknown feature `{f}` (known: {})", KNOWN_FEATURES.join(", ")));
         }
         if data.len() < 20 {
@@ -298,6 +345,9 @@ impl FillModel {
         theta[d] = start_cuts[0];
         for k in 1..4 {
             theta[d + k] = (start_cuts[k] - start_cuts[k - 1]).ln();
+        }
+        if !zero_features.is_empty() {
+            return fit_hurdle(features, zero_features, data, prev_default, xs, ys, theta);
         }
         let nll_grad = |th: &[f64]| -> (f64, Vec<f64>) {
             let beta = &th[..d];
@@ -357,10 +407,98 @@ impl FillModel {
                 beta: theta[..d].to_vec(),
                 cuts,
                 prev_default,
+                zero_features: Vec::new(),
+                zero_beta: Vec::new(),
             },
             iterations,
         ))
     }
+}
+
+/// The hurdle model's fit: θ = (β, c_0, log-increments of the cuts, γ), started from the plain model's
+/// start `theta0` with γ = 0. Per bar, with z_k = c_k − η, F_k = σ(z_k), f_k = F_k (1 − F_k) and
+/// z' = z_0 − ζ: ln P(0) = ln σ(z'), and for k ≥ 1 ln P(k) = ln σ(−z') + ln(F_k − F_{k−1}) − ln(1 − F_0).
+fn fit_hurdle(
+    features: &[&str],
+    zero_features: &[&str],
+    data: &[(FillInputs, u32)],
+    prev_default: f64,
+    xs: Vec<Vec<f64>>,
+    ys: Vec<usize>,
+    theta0: Vec<f64>,
+) -> Result<(FillModel, usize), String> {
+    let d = features.len();
+    let dz = zero_features.len();
+    let zs: Vec<Vec<f64>> =
+        data.iter().map(|(x, _)| zero_features.iter().map(|f| feature(f, x, prev_default)).collect()).collect();
+    let mut theta = theta0;
+    theta.extend(std::iter::repeat_n(0.0, dz));
+    let nll_grad = |th: &[f64]| -> (f64, Vec<f64>) {
+        let beta = &th[..d];
+        let gamma = &th[d + 4..];
+        let mut cuts = [th[d]; 4];
+        for k in 1..4 {
+            cuts[k] = cuts[k - 1] + th[d + k].exp();
+        }
+        let mut g = vec![0.0; d + 4 + dz];
+        let mut nll = 0.0;
+        for ((x, z), &y) in xs.iter().zip(&zs).zip(&ys) {
+            let eta: f64 = x.iter().zip(beta).map(|(a, b)| a * b).sum();
+            let zeta: f64 = z.iter().zip(gamma).map(|(a, b)| a * b).sum();
+            let zp = cuts[0] - eta - zeta;
+            // dℓ/dz', dℓ/dc_k, dℓ/dη (ℓ = ln P(y)); ζ enters only through z' = c_0 − η − ζ.
+            let mut dc = [0.0; 4];
+            let (ll, d_zp, d_eta) = if y == 0 {
+                (sigmoid(zp).max(1e-300).ln(), sigmoid(-zp), 0.0)
+            } else {
+                let f = |k: usize| if k < 4 { sigmoid(cuts[k] - eta) } else { 1.0 };
+                let dens = |k: usize| if k < 4 { f(k) * (1.0 - f(k)) } else { 0.0 };
+                let p = (f(y) - f(y - 1)).max(1e-300);
+                let one_minus_f0 = sigmoid(-(cuts[0] - eta)).max(1e-300);
+                let ll = sigmoid(-zp).max(1e-300).ln() + p.ln() - one_minus_f0.ln();
+                if y < 4 {
+                    dc[y] += dens(y) / p;
+                }
+                dc[y - 1] -= dens(y - 1) / p;
+                // −ln(1 − F_0): derivative f_0 / (1 − F_0) in c_0, the opposite in η.
+                dc[0] += dens(0) / one_minus_f0;
+                let d_eta = -(dens(y) - dens(y - 1)) / p - dens(0) / one_minus_f0;
+                (ll, -sigmoid(zp), d_eta)
+            };
+            nll -= ll;
+            dc[0] += d_zp;
+            let de = d_eta - d_zp;
+            for j in 0..d {
+                g[j] -= de * x[j];
+            }
+            for j in 0..dz {
+                g[d + 4 + j] += d_zp * z[j];
+            }
+            for k in 0..4 {
+                g[d] -= dc[k];
+                for i in 1..=k {
+                    g[d + i] -= dc[k] * th[d + i].exp();
+                }
+            }
+        }
+        (nll, g)
+    };
+    let iterations = bfgs(&mut theta, nll_grad, 800)?;
+    let mut cuts = [theta[d]; 4];
+    for k in 1..4 {
+        cuts[k] = cuts[k - 1] + theta[d + k].exp();
+    }
+    Ok((
+        FillModel {
+            features: features.iter().map(|s| s.to_string()).collect(),
+            beta: theta[..d].to_vec(),
+            cuts,
+            prev_default,
+            zero_features: zero_features.iter().map(|s| s.to_string()).collect(),
+            zero_beta: theta[d + 4..].to_vec(),
+        },
+        iterations,
+    ))
 }
 
 /// Minimises `f` from `x` with BFGS and a backtracking (Armijo) line search; returns the iterations.
@@ -428,20 +566,39 @@ fn bfgs(x: &mut [f64], f: impl Fn(&[f64]) -> (f64, Vec<f64>), max_iter: usize) -
 }
 
 /// The force of the billets on the rake bars along the chain (N, all bars together). Its mean is a function
-/// of the billets in the box: F = a + b · (n / 200) + c · (n / 200)², fitted by least squares to the DEM's
-/// 0.1-s averages while the chain runs. About it the load fluctuates (billets caught, dragged and released by
+/// of the billets in the box n and the chain angle θ, with f = n / 200 and a = (θ − 112°) / 15°:
+/// F = c₀ + c₁ f + c₂ f² + c₃ a + c₄ a² + c₅ a f (the steep chain's bars push through the bed, the flat
+/// one's carry it: 7 N on average over the angles against 1 N at 117° with ~80 billets), one surface for
+/// a draining box and one for a fed box, each fitted by least squares to the DEM's 0.1-s averages while
+/// the chain runs. About it the load fluctuates (billets caught, dragged and released by
 /// the bars): [`LoadFluctuation`], fitted to the same averages. The drive sees both as load.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BarForceModel {
-    /// Coefficients a, b, c (N).
-    pub coefficients: [f64; 3],
-    /// Coefficients a, b, c (N) of a fed box ([`FillInputs::fed`]), fitted to the fed runs' samples
-    /// (absent: the draining box's also when fed).
+    /// Coefficients (N) of the terms 1, f, f², a, a², a f (f = billets / 200, a = (θ − 112°) / 15°); three
+    /// of them: the quadratic in f alone (files calibrated before the angle terms, or at one angle).
+    pub coefficients: Vec<f64>,
+    /// The same for a fed box ([`FillInputs::fed`]), fitted to the fed runs' samples (absent: the
+    /// draining box's also when fed).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub fed_coefficients: Option<[f64; 3]>,
-    /// The fluctuation about the mean (absent in files calibrated before it: none).
+    pub fed_coefficients: Option<Vec<f64>>,
+    /// The fluctuation about the mean, pooled over the design (absent in files calibrated before it: none).
     #[serde(default, skip_serializing_if = "LoadFluctuation::is_none")]
+    pub fluctuation: LoadFluctuation,
+    /// The fluctuation fitted at each design angle, by increasing angle (absent: the pooled one at every
+    /// angle). The steep chain's load has slow swings of tens of newtons as the bed jams against the bars
+    /// and lets go, the flatter chain's a fraction of a newton, so one pooled fit suits no angle.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub fluctuation_by_angle: Vec<AngleFluctuation>,
+}
+
+/// The load fluctuation at one design angle.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AngleFluctuation {
+    /// Chain angle (degrees).
+    pub angle_deg: f64,
+    /// Its fluctuation.
     pub fluctuation: LoadFluctuation,
 }
 
@@ -551,51 +708,94 @@ impl LoadFluctuation {
 }
 
 impl BarForceModel {
-    /// Mean bar force (N) with `box_remaining` billets in a draining box; never negative.
-    pub fn force_n(&self, box_remaining: f64) -> f64 {
-        quadratic(&self.coefficients, box_remaining)
-    }
-
-    /// Mean bar force (N) with `box_remaining` billets in the box, fed or draining; never negative.
-    pub fn force_fed_n(&self, box_remaining: f64, fed: bool) -> f64 {
-        match (fed, &self.fed_coefficients) {
-            (true, Some(c)) => quadratic(c, box_remaining),
-            _ => self.force_n(box_remaining),
+    /// The fluctuation at `angle_deg`: interpolated linearly in angle between the design angles' fits
+    /// (variances and the slow part's time constant; the nearest end outside them), else the pooled one.
+    pub fn fluctuation_at(&self, angle_deg: f64) -> LoadFluctuation {
+        let v = &self.fluctuation_by_angle;
+        let (Some(first), Some(last)) = (v.first(), v.last()) else { return self.fluctuation };
+        if angle_deg <= first.angle_deg {
+            return first.fluctuation;
+        }
+        if angle_deg >= last.angle_deg {
+            return last.fluctuation;
+        }
+        let k = v.iter().position(|a| a.angle_deg > angle_deg).unwrap_or(v.len() - 1);
+        let (a, b) = (&v[k - 1], &v[k]);
+        let w = (angle_deg - a.angle_deg) / (b.angle_deg - a.angle_deg);
+        let lerp = |x: f64, y: f64| x + w * (y - x);
+        let (fa, fb) = (a.fluctuation, b.fluctuation);
+        LoadFluctuation {
+            sd_n: lerp(fa.sd_n * fa.sd_n, fb.sd_n * fb.sd_n).sqrt(),
+            tau_s: lerp(fa.tau_s, fb.tau_s),
+            white_n2_s: lerp(fa.white_n2_s, fb.white_n2_s),
         }
     }
 
-    /// Least-squares fit to (billets in the box, mean force (N)) samples of a draining box, and of a fed
-    /// one (`fed` empty: none).
-    pub fn fit_with_fed(draining: &[(f64, f64)], fed: &[(f64, f64)]) -> Self {
+    /// Mean bar force (N) with `box_remaining` billets in a draining box at the chain angle `angle_deg`;
+    /// never negative.
+    pub fn force_n(&self, box_remaining: f64, angle_deg: f64) -> f64 {
+        load_surface(&self.coefficients, box_remaining, angle_deg)
+    }
+
+    /// Mean bar force (N) with `box_remaining` billets in the box, fed or draining, at `angle_deg`; never
+    /// negative.
+    pub fn force_fed_n(&self, box_remaining: f64, angle_deg: f64, fed: bool) -> f64 {
+        match (fed, &self.fed_coefficients) {
+            (true, Some(c)) => load_surface(c, box_remaining, angle_deg),
+            _ => self.force_n(box_remaining, angle_deg),
+        }
+    }
+
+    /// Least-squares fit to (billets in the box, chain angle (degrees), mean force (N)) samples of a
+    /// draining box, and of a fed one (`fed` empty: none). With one angle in a set of samples its surface
+    /// has no angle terms.
+    pub fn fit_with_fed(draining: &[(f64, f64, f64)], fed: &[(f64, f64, f64)]) -> Self {
         let mut m = Self::fit(draining);
-        if fed.len() >= 3 {
+        if fed.len() >= 6 {
             m.fed_coefficients = Some(Self::fit(fed).coefficients);
         }
         m
     }
 
-    /// Least-squares fit to (billets in the box, mean force (N)) samples.
-    pub fn fit(samples: &[(f64, f64)]) -> Self {
-        let mut ata = nalgebra::Matrix3::<f64>::zeros();
-        let mut atb = nalgebra::Vector3::<f64>::zeros();
-        for &(n, y) in samples {
-            let f = n / FILL_S;
-            let row = nalgebra::Vector3::new(1.0, f, f * f);
-            ata += row * row.transpose();
-            atb += row * y;
+    /// Least-squares fit of the surface a + b f + c f² + d a + e a² + g a f (f = billets / 200,
+    /// a = (θ − 112°) / 15°) to (billets, angle (degrees), mean force (N)) samples; the quadratic in f
+    /// alone when the samples have fewer than 3 angles.
+    pub fn fit(samples: &[(f64, f64, f64)]) -> Self {
+        let mut angles: Vec<f64> = samples.iter().map(|s| s.1).collect();
+        angles.sort_by(f64::total_cmp);
+        angles.dedup();
+        let terms = if angles.len() >= 3 { 6 } else { 3 };
+        let mut ata = nalgebra::DMatrix::<f64>::zeros(terms, terms);
+        let mut atb = nalgebra::DVector::<f64>::zeros(terms);
+        for &(n, angle, y) in samples {
+            let row = nalgebra::DVector::from_vec(surface_terms(n, angle)[..terms].to_vec());
+            ata += &row * row.transpose();
+            atb += &row * y;
         }
-        let sol = ata.try_inverse().map(|m| m * atb).unwrap_or_else(|| {
-            let mean = samples.iter().map(|s| s.1).sum::<f64>() / samples.len().max(1) as f64;
-            nalgebra::Vector3::new(mean, 0.0, 0.0)
+        let coefficients = ata.try_inverse().map(|m| (m * atb).as_slice().to_vec()).unwrap_or_else(|| {
+            let mean = samples.iter().map(|s| s.2).sum::<f64>() / samples.len().max(1) as f64;
+            vec![mean, 0.0, 0.0]
         });
-        Self { coefficients: [sol[0], sol[1], sol[2]], fed_coefficients: None, fluctuation: LoadFluctuation::default() }
+        Self {
+            coefficients,
+            fed_coefficients: None,
+            fluctuation: LoadFluctuation::default(),
+            fluctuation_by_angle: Vec::new(),
+        }
     }
 }
 
-/// a + b f + c f² with f = billets / 200, never negative.
-fn quadratic(&[a, b, c]: &[f64; 3], box_remaining: f64) -> f64 {
+/// The terms 1, f, f², a, a², a f of the load surface (f = billets / 200, a = (θ − 112°) / 15°).
+fn surface_terms(box_remaining: f64, angle_deg: f64) -> [f64; 6] {
     let f = box_remaining / FILL_S;
-    (a + b * f + c * f * f).max(0.0)
+    let a = (angle_deg - ANGLE_C) / ANGLE_S;
+    [1.0, f, f * f, a, a * a, a * f]
+}
+
+/// The load surface with `c` (3 coefficients: the quadratic in f; 6: with the angle terms), never negative.
+fn load_surface(c: &[f64], box_remaining: f64, angle_deg: f64) -> f64 {
+    let t = surface_terms(box_remaining, angle_deg);
+    c.iter().zip(t).map(|(c, t)| c * t).sum::<f64>().max(0.0)
 }
 
 /// One condition of the calibration design.
@@ -945,6 +1145,8 @@ mod tests {
             beta: vec![-0.8, 2.5, -0.6],
             cuts: [-1.0, 0.2, 1.0, 1.6],
             prev_default: 0.4,
+            zero_features: Vec::new(),
+            zero_beta: Vec::new(),
         }
     }
 
@@ -966,6 +1168,59 @@ mod tests {
         assert!((p.iter().sum::<f64>() - 1.0).abs() < 1e-12);
         let fuller = FillInputs { box_remaining: 200.0, ..x };
         assert!(m.probabilities(&fuller)[4] > p[4], "a fuller box gives more 4+ bars");
+    }
+
+    /// The hurdle with ζ = 0 is the plain model; with ζ it moves P(0) and keeps the shape of the rest.
+    #[test]
+    fn the_empty_bar_hurdle_moves_only_the_empty_bars() {
+        let plain = truth();
+        let mut h = truth();
+        h.zero_features = vec!["prev0".into()];
+        h.zero_beta = vec![0.0];
+        let x = FillInputs { angle_deg: 112.0, rpm: 90.0, box_remaining: 120.0, prev_count: Some(0), fed: false };
+        let (p, q) = (plain.probabilities(&x), h.probabilities(&x));
+        assert!(p.iter().zip(&q).all(|(a, b)| (a - b).abs() < 1e-12), "{p:?} vs {q:?}");
+        h.zero_beta = vec![-2.0];
+        let r = h.probabilities(&x);
+        assert!((r.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        assert!(r[0] > p[0] + 0.1, "a negative ζ empties more bars: {r:?} vs {p:?}");
+        for k in 2..CATEGORIES {
+            let (a, b) = (r[k] / r[1], p[k] / p[1]);
+            assert!((a - b).abs() < 1e-9 * b, "the non-empty counts keep their shape: {r:?} vs {p:?}");
+        }
+    }
+
+    /// Data drawn from a known hurdle model: the fit recovers the hurdle's coefficient.
+    #[test]
+    fn the_hurdle_fit_recovers_a_known_model() {
+        let mut m = truth();
+        m.zero_features = vec!["prev0".into()];
+        m.zero_beta = vec![-1.5];
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut data = Vec::new();
+        for _ in 0..30 {
+            let angle = [97.0, 107.0, 117.0, 127.0][rng.random_range(0..4)];
+            let mut prev = None;
+            for k in 0..100 {
+                let x = FillInputs {
+                    angle_deg: angle,
+                    rpm: 90.0,
+                    box_remaining: 200.0 - 2.0 * k as f64,
+                    prev_count: prev,
+                    fed: false,
+                };
+                let c = m.draw_category(&x, rng.random());
+                data.push((x, c));
+                prev = Some(c);
+            }
+        }
+        let (fit, _) = FillModel::fit_with_hurdle(&["angle", "fill", "prev"], &["prev0"], &data).unwrap();
+        assert!((fit.zero_beta[0] + 1.5).abs() < 0.35, "{:?}", fit.zero_beta);
+        for (b, t) in fit.beta.iter().zip(&m.beta) {
+            assert!((b - t).abs() < 0.3, "{:?} vs {:?}", fit.beta, m.beta);
+        }
+        let (plain, _) = FillModel::fit(&["angle", "fill", "prev"], &data).unwrap();
+        assert!(fit.log_likelihood(&data) > plain.log_likelihood(&data) + 5.0, "the hurdle explains the data better");
     }
 
     /// Data drawn from a known model: the fit recovers its parameters within their sampling error.
@@ -1005,16 +1260,32 @@ mod tests {
 
     #[test]
     fn bar_force_fit_is_exact_on_a_quadratic() {
-        let s: Vec<(f64, f64)> = (0..=20)
+        let s: Vec<(f64, f64, f64)> = (0..=20)
             .map(|k| {
                 let n = 10.0 * k as f64;
-                (n, 1.0 + 3.0 * n / 200.0 - 0.5 * (n / 200.0).powi(2))
+                (n, 117.0, 1.0 + 3.0 * n / 200.0 - 0.5 * (n / 200.0).powi(2))
             })
             .collect();
         let m = BarForceModel::fit(&s);
+        assert_eq!(m.coefficients.len(), 3, "one angle: no angle terms");
         for (c, t) in m.coefficients.iter().zip([1.0, 3.0, -0.5]) {
             assert!((c - t).abs() < 1e-9);
         }
+        // Over angles, the whole surface is recovered, and the fed surface is separate.
+        let truth = [1.0, 3.0, -0.5, -2.0, 0.7, 0.4];
+        let mut s = Vec::new();
+        for angle in [97.0, 107.0, 117.0, 127.0] {
+            for k in 0..=20 {
+                let n = 10.0 * k as f64;
+                s.push((n, angle, load_surface(&truth, n, angle)));
+            }
+        }
+        let fed: Vec<(f64, f64, f64)> = s.iter().map(|&(n, a, y)| (n, a, 0.5 * y)).collect();
+        let m = BarForceModel::fit_with_fed(&s, &fed);
+        for (c, t) in m.coefficients.iter().zip(truth) {
+            assert!((c - t).abs() < 1e-9, "{:?}", m.coefficients);
+        }
+        assert!((m.force_fed_n(80.0, 112.0, true) - 0.5 * m.force_n(80.0, 112.0)).abs() < 1e-9);
     }
 
     #[test]
@@ -1027,9 +1298,10 @@ mod tests {
             tail_mean: 0.5,
             model: truth(),
             bar_force: BarForceModel {
-                coefficients: [1.0, 2.0, 0.0],
+                coefficients: vec![1.0, 2.0, 0.0],
                 fed_coefficients: None,
                 fluctuation: LoadFluctuation::default(),
+                fluctuation_by_angle: Vec::new(),
             },
             design: vec![DesignPoint { angle_deg: 117.0, rpm: 90.0, seeds: vec![1, 2], bars: 170, feed_level: None }],
             fit: FitReport { bars: 170, log_likelihood: -200.0, log_likelihood_without_prev: -210.0, iterations: 30 },

@@ -17,7 +17,7 @@ use canetwin_meter::config::{FeedMode, SeedFillingConfig};
 use canetwin_meter::counter::{FillCounter, FillEvent};
 use canetwin_meter::device::{Device, DeviceError};
 use canetwin_meter::filling::build_device;
-use canetwin_meter::surrogate::{Baseline, FedLatch, FillInputs, SurrogateFile};
+use canetwin_meter::surrogate::{Baseline, FedLatch, FillInputs, LoadFluctuation, SurrogateFile};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::collections::VecDeque;
@@ -47,6 +47,8 @@ pub struct SurrogateMeter {
     /// Arc from the counting line to the discharge point over the top sprocket (m).
     to_top_m: f64,
     bar_force_n: f64,
+    /// The load fluctuation at the chain angle.
+    fluctuation: LoadFluctuation,
     /// The load fluctuation's state (N) and its random stream.
     load_x: f64,
     load_rng: ChaCha8Rng,
@@ -62,6 +64,7 @@ impl SurrogateMeter {
         // The top of the loop: a quarter turn past the upper tangent point, where the bar tips its billets.
         let top = device.chain.centre_distance_m + 0.5 * std::f64::consts::PI * device.chain.radius_m;
         let to_top_m = top - device.counting_s_m;
+        let fluctuation = model.bar_force.fluctuation_at(config.chain.angle_deg);
         Ok(Self {
             rng: ChaCha8Rng::seed_from_u64(config.simulation.seed ^ 0x5u64.rotate_left(60)),
             model,
@@ -76,6 +79,7 @@ impl SurrogateMeter {
             box_remaining: 0.0,
             prev_count: None,
             fed: FedLatch::of(&config.feed),
+            fluctuation,
             feed_tokens: 0.0,
             in_transit: VecDeque::new(),
             to_top_m,
@@ -169,7 +173,7 @@ impl MeterModel for SurrogateMeter {
         {
             self.counter.close(self.t);
         }
-        let fl = self.model.bar_force.fluctuation;
+        let fl = self.fluctuation;
         let fluctuation = if fl.is_none() {
             0.0
         } else {
@@ -178,7 +182,8 @@ impl MeterModel for SurrogateMeter {
             fl.step(&mut self.load_x, self.dt, a, b)
         };
         self.bar_force_n = if chain.speed_mps > 1e-3 && self.box_remaining >= 1.0 {
-            self.model.bar_force.force_fed_n(self.box_remaining, self.fed.is_on()) + fluctuation
+            self.model.bar_force.force_fed_n(self.box_remaining, self.config.chain.angle_deg, self.fed.is_on())
+                + fluctuation
         } else {
             0.0
         };
