@@ -178,7 +178,8 @@ fn twin_rejects_bad_input_clearly() {
     }
 }
 
-/// `canetwin calibrate` on a tiny design (two short DEM runs of 60 billets): a surrogate file that the
+/// `canetwin calibrate` on a tiny design (two short DEM runs of 60 billets, and two with the box fed to
+/// 40): a surrogate file that the
 /// twin reads, with the config's hash; then `--validate-only` against those runs' trial folders.
 #[test]
 fn calibrate_writes_a_surrogate_the_twin_can_use() {
@@ -197,6 +198,10 @@ fn calibrate_writes_a_surrogate_the_twin_can_use() {
             "60",
             "--end-time",
             "12",
+            "--feed-levels",
+            "40",
+            "--fed-end-time",
+            "10",
             "--quiet",
         ])
         .arg("--out")
@@ -208,8 +213,11 @@ fn calibrate_writes_a_surrogate_the_twin_can_use() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let text = std::fs::read_to_string(&file).unwrap();
     let f = canetwin_meter::surrogate::SurrogateFile::parse("s.toml", &text).unwrap();
-    assert_eq!(f.design.len(), 1);
+    // The draining point and the fed one (a feed topping the box up to 40 billets).
+    assert_eq!(f.design.len(), 2);
     assert_eq!(f.design[0].seeds, vec![1000, 1001]);
+    assert_eq!((f.design[0].feed_level, f.design[1].feed_level), (None, Some(40)));
+    assert!(f.model.features.iter().any(|x| x == "fed") && f.model.zero_features.iter().any(|x| x == "fed"));
     assert!(f.fit.bars >= 20, "{} bars", f.fit.bars);
     let o = bin()
         .args(["calibrate", "--validate-only", "--out"])

@@ -1272,7 +1272,7 @@ mod tests {
             assert!((c - t).abs() < 1e-9);
         }
         // Over angles, the whole surface is recovered, and the fed surface is separate.
-        let truth = [1.0, 3.0, -0.5, -2.0, 0.7, 0.4];
+        let truth = [1.0, 3.0, -0.5, -0.5, 0.7, 0.4]; // positive over the samples (no clamping at 0)
         let mut s = Vec::new();
         for angle in [97.0, 107.0, 117.0, 127.0] {
             for k in 0..=20 {
