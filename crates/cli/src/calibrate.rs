@@ -477,16 +477,12 @@ pub fn validate(file: &SurrogateFile, cfg: &SeedFillingConfig, dirs: &[PathBuf])
         }
         let rpm = (rpm_of(cfg, speeds.iter().sum::<f64>() / speeds.len() as f64) * 10.0).round() / 10.0;
         let angle = t.meta.device.chain_angle_deg;
-        // A run that counted more billets than it loaded was fed: to its median box level (as the diagnosis
+        // A run that counted more billets than it loaded was fed, to its median box level (as the diagnosis
         // reads a measured trial).
-        let boxes: Vec<u32> = t.fills.iter().map(|f| f.box_remaining.unwrap_or(0)).collect();
-        let counted: u64 = t.fills.iter().map(|f| u64::from(f.count)).sum();
-        let level = (counted > u64::from(t.meta.device.billets_loaded.unwrap_or(u32::MAX))).then(|| {
-            let mut v = boxes.clone();
-            v.sort_unstable();
-            v[v.len() / 2]
-        });
-        let fed = level.map_or(FedLatch::OFF, |v| FedLatch::level(v as f64));
+        let loaded = t.meta.device.billets_loaded.unwrap_or(u32::MAX);
+        let (fed, level) =
+            FedLatch::of_record(loaded, t.fills.iter().map(|f| (f.count, f.box_remaining.unwrap_or(0) as f64)));
+        let level = level.map(|v| v as u32);
         let data = run_data(angle, rpm, fed, t.fills.iter().map(|f| (f.count, f.box_remaining.unwrap_or(0))));
         // Runs fed to about the same level (a median of 80 or 81) are one condition.
         let key = (angle, rpm, level.map(|v| (v + 5) / 10 * 10));

@@ -22,7 +22,7 @@ pub struct Bar {
     /// Phase of the drive wheel's revolution when it crossed (0 … 1).
     pub wheel_phase: f64,
     /// Whether a feed was topping the box up: in a trial that counted more billets than it loaded,
-    /// from the first bar at or below the median box level on ([`FedLatch`]).
+    /// from the first bar at or below the median box level on ([`FedLatch::of_record`]).
     pub fed: bool,
 }
 
@@ -161,11 +161,9 @@ impl Observed {
                 b
             })
             .collect();
-        if bars.iter().map(|b| u64::from(b.count)).sum::<u64>() > u64::from(loaded) {
-            let mut latch = FedLatch::level(median_box_of(&bars, loaded));
-            for b in &mut bars {
-                b.fed = latch.update(b.box_remaining);
-            }
+        let (mut latch, _) = FedLatch::of_record(loaded, bars.iter().map(|b| (b.count, b.box_remaining)));
+        for b in &mut bars {
+            b.fed = latch.update(b.box_remaining);
         }
         let stopped_at_s = if trial.drive.is_some() { stopped_at(&speed_t, start + SETTLE_S) } else { None };
         let until = stopped_at_s.map_or(f64::INFINITY, |t| t - STALL_MARGIN_S);
@@ -231,15 +229,10 @@ impl Observed {
 
     /// Median billets in the box over the counted bars.
     pub fn median_box(&self) -> f64 {
-        median_box_of(&self.bars, self.billets)
+        let mut v: Vec<f64> = self.bars.iter().map(|b| b.box_remaining).collect();
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(f64::from(self.billets))
     }
-}
-
-/// The upper median of the bars' box levels (`loaded` without bars).
-fn median_box_of(bars: &[Bar], loaded: u32) -> f64 {
-    let mut v: Vec<f64> = bars.iter().map(|b| b.box_remaining).collect();
-    v.sort_by(f64::total_cmp);
-    v.get(v.len() / 2).copied().unwrap_or(f64::from(loaded))
 }
 
 /// Linear interpolation in time-ordered samples; clamped at the ends; None without samples.

@@ -62,6 +62,20 @@ impl FedLatch {
         FedLatch { level: Some(level), on: false }
     }
 
+    /// The feed of a recorded run that loaded `loaded` billets, from its bars' (count, billets in the box):
+    /// fed when it counted more billets than it loaded, to its median box level (the upper median), which
+    /// it returns; off otherwise. How a measured trial's feed is read (the trial format has no feed).
+    pub fn of_record(loaded: u32, bars: impl Iterator<Item = (u32, f64)> + Clone) -> (Self, Option<f64>) {
+        let counted: u64 = bars.clone().map(|(c, _)| u64::from(c)).sum();
+        if counted <= u64::from(loaded) {
+            return (Self::OFF, None);
+        }
+        let mut v: Vec<f64> = bars.map(|(_, n)| n).collect();
+        v.sort_by(f64::total_cmp);
+        let level = v[v.len() / 2];
+        (Self::level(level), Some(level))
+    }
+
     /// Whether the latch is on (as of its last update).
     pub fn is_on(&self) -> bool {
         self.on
@@ -1158,6 +1172,12 @@ mod tests {
         assert!(!off.update(0.0), "the default feed is off");
         let rate = crate::config::Feed { mode: crate::config::FeedMode::Rate, ..Default::default() };
         assert!(FedLatch::of(&rate).update(200.0), "a feed at a rate feeds from the start");
+        // A record that counted more than it loaded was fed, to its median level.
+        let bars = [(6, 190.0), (5, 120.0), (4, 80.0), (3, 81.0), (4, 80.0)];
+        let (mut l, level) = FedLatch::of_record(20, bars.iter().copied());
+        assert_eq!(level, Some(81.0));
+        assert_eq!(bars.map(|b| l.update(b.1)), [false, false, true, true, true]);
+        assert_eq!(FedLatch::of_record(200, bars.iter().copied()).1, None);
     }
 
     #[test]
