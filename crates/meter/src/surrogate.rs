@@ -1210,15 +1210,11 @@ mod tests {
         }
     }
 
-    /// Data drawn from a known hurdle model: the fit recovers the hurdle's coefficient.
-    #[test]
-    fn the_hurdle_fit_recovers_a_known_model() {
-        let mut m = truth();
-        m.zero_features = vec!["prev0".into()];
-        m.zero_beta = vec![-1.5];
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    /// `runs` draining runs of 100 bars at random design angles, drawn from `m` with `seed`.
+    fn draw_runs(m: &FillModel, runs: usize, seed: u64) -> Vec<(FillInputs, u32)> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let mut data = Vec::new();
-        for _ in 0..30 {
+        for _ in 0..runs {
             let angle = [97.0, 107.0, 117.0, 127.0][rng.random_range(0..4)];
             let mut prev = None;
             for k in 0..100 {
@@ -1234,6 +1230,16 @@ mod tests {
                 prev = Some(c);
             }
         }
+        data
+    }
+
+    /// Data drawn from a known hurdle model: the fit recovers the hurdle's coefficient.
+    #[test]
+    fn the_hurdle_fit_recovers_a_known_model() {
+        let mut m = truth();
+        m.zero_features = vec!["prev0".into()];
+        m.zero_beta = vec![-1.5];
+        let data = draw_runs(&m, 30, 11);
         let (fit, _) = FillModel::fit_with_hurdle(&["angle", "fill", "prev"], &["prev0"], &data).unwrap();
         assert!((fit.zero_beta[0] + 1.5).abs() < 0.35, "{:?}", fit.zero_beta);
         for (b, t) in fit.beta.iter().zip(&m.beta) {
@@ -1247,24 +1253,7 @@ mod tests {
     #[test]
     fn fit_recovers_a_known_model() {
         let m = truth();
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-        let mut data = Vec::new();
-        for _ in 0..20 {
-            let angle = [97.0, 107.0, 117.0, 127.0][rng.random_range(0..4)];
-            let mut prev = None;
-            for k in 0..100 {
-                let x = FillInputs {
-                    angle_deg: angle,
-                    rpm: 90.0,
-                    box_remaining: 200.0 - 2.0 * k as f64,
-                    prev_count: prev,
-                    fed: false,
-                };
-                let c = m.draw_category(&x, rng.random());
-                data.push((x, c));
-                prev = Some(c);
-            }
-        }
+        let data = draw_runs(&m, 20, 7);
         let (fit, _) = FillModel::fit(&["angle", "fill", "prev"], &data).unwrap();
         for (b, t) in fit.beta.iter().zip(&m.beta) {
             assert!((b - t).abs() < 0.25, "{:?} vs {:?}", fit.beta, m.beta);

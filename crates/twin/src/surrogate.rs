@@ -4,10 +4,10 @@
 //! (bars armed after passing the lower tangent point, counted where their upper face crosses the line);
 //! only the billets are a model. The box fills at the generation rate (60/s up to the billets loaded) as in
 //! the DEM, each counted bar draws its count from the model given the chain angle, the chain speed, the
-//! billets left and the previous bar's count, and takes them out of the box; they leave over the top
-//! sprocket when the bar gets there. A feed (the meter's `[feed]`: rate or level) refills the box. The
-//! bars' load on the drive is the calibrated mean force for the box level plus the calibrated fluctuation
-//! about it (a slow Ornstein–Uhlenbeck part and a fast white part, drawn from their own random stream so
+//! billets left, the previous bar's count and whether the feed tops the box up ([`FedLatch`]), and takes
+//! them out of the box; they leave over the top sprocket when the bar gets there. A feed (the meter's
+//! `[feed]`: rate or level) refills the box. The bars' load on the drive is the calibrated mean force for
+//! the box level, the chain angle and the feed plus the calibrated fluctuation at that angle about it (a slow Ornstein–Uhlenbeck part and a fast white part, drawn from their own random stream so
 //! that the counts' draws do not depend on them) while the chain runs. The fluctuation is not clipped at
 //! zero (that would raise the mean): a bar pushed along by the billets is a negative load for an instant.
 
