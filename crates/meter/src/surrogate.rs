@@ -365,10 +365,7 @@ impl FillModel {
         }
         let nll_grad = |th: &[f64]| -> (f64, Vec<f64>) {
             let beta = &th[..d];
-            let mut cuts = [th[d]; 4];
-            for k in 1..4 {
-                cuts[k] = cuts[k - 1] + th[d + k].exp();
-            }
+            let cuts = cuts_of(th, d);
             let mut g = vec![0.0; d + 4];
             let mut nll = 0.0;
             for (x, &y) in xs.iter().zip(&ys) {
@@ -400,21 +397,12 @@ impl FillModel {
                 if y > 0 {
                     dc[y - 1] += dl / p;
                 }
-                // c_k = a_0 + Σ_{i=1..k} exp(a_i).
-                for k in 0..4 {
-                    g[d] += dc[k];
-                    for i in 1..=k {
-                        g[d + i] += dc[k] * th[d + i].exp();
-                    }
-                }
+                add_cut_gradient(&mut g, &dc, th, d);
             }
             (nll, g)
         };
         let iterations = bfgs(&mut theta, nll_grad, 500)?;
-        let mut cuts = [theta[d]; 4];
-        for k in 1..4 {
-            cuts[k] = cuts[k - 1] + theta[d + k].exp();
-        }
+        let cuts = cuts_of(&theta, d);
         Ok((
             Self {
                 features: features.iter().map(|s| s.to_string()).collect(),
@@ -426,6 +414,26 @@ impl FillModel {
             },
             iterations,
         ))
+    }
+}
+
+/// The ordered cut points from the fit's parameters θ[d..d + 4]: c_0 = θ_d, c_k = c_{k−1} + exp(θ_{d+k}).
+fn cuts_of(th: &[f64], d: usize) -> [f64; 4] {
+    let mut cuts = [th[d]; 4];
+    for k in 1..4 {
+        cuts[k] = cuts[k - 1] + th[d + k].exp();
+    }
+    cuts
+}
+
+/// Adds to `g` the gradient in θ of a function whose derivatives in the cut points are `dc`, through
+/// [`cuts_of`]: ∂c_k/∂θ_d = 1, ∂c_k/∂θ_{d+i} = exp(θ_{d+i}) for 1 ≤ i ≤ k.
+fn add_cut_gradient(g: &mut [f64], dc: &[f64; 4], th: &[f64], d: usize) {
+    for k in 0..4 {
+        g[d] += dc[k];
+        for i in 1..=k {
+            g[d + i] += dc[k] * th[d + i].exp();
+        }
     }
 }
 
@@ -450,10 +458,7 @@ fn fit_hurdle(
     let nll_grad = |th: &[f64]| -> (f64, Vec<f64>) {
         let beta = &th[..d];
         let gamma = &th[d + 4..];
-        let mut cuts = [th[d]; 4];
-        for k in 1..4 {
-            cuts[k] = cuts[k - 1] + th[d + k].exp();
-        }
+        let cuts = cuts_of(th, d);
         let mut g = vec![0.0; d + 4 + dz];
         let mut nll = 0.0;
         for ((x, z), &y) in xs.iter().zip(&zs).zip(&ys) {
@@ -488,20 +493,12 @@ fn fit_hurdle(
             for j in 0..dz {
                 g[d + 4 + j] += d_zp * z[j];
             }
-            for k in 0..4 {
-                g[d] -= dc[k];
-                for i in 1..=k {
-                    g[d + i] -= dc[k] * th[d + i].exp();
-                }
-            }
+            add_cut_gradient(&mut g, &dc.map(|x| -x), th, d);
         }
         (nll, g)
     };
     let iterations = bfgs(&mut theta, nll_grad, 800)?;
-    let mut cuts = [theta[d]; 4];
-    for k in 1..4 {
-        cuts[k] = cuts[k - 1] + theta[d + k].exp();
-    }
+    let cuts = cuts_of(&theta, d);
     Ok((
         FillModel {
             features: features.iter().map(|s| s.to_string()).collect(),
