@@ -13,6 +13,7 @@ use super::observer::{ContactKind, ContactReport, Observer, StepView};
 use super::par::{chunks, split_at_bounds, weighted_chunks};
 use super::team::{Team, map_parts};
 use crate::boundary::{KinematicBody, KinematicId, Pose, Prepared, Wall, WallId};
+use crate::contact::batch::{PairBatch, PairSide};
 use crate::contact::{ContactHistory, ContactInput, hertz_mindlin};
 use crate::dynamics::{ClumpTemplate, Integrator, omega_from_angular_momentum};
 use crate::factory::ParticleFactory;
@@ -156,6 +157,8 @@ struct Body {
     inv_mass: Real,
     inv_inertia: Vec3,
     isotropic: bool,
+    /// One sphere at the centre of mass (a plain sphere): its sphere moves with the body, no lever arm.
+    centred: bool,
     template: u32,
     first: u32,
     count: u32,
@@ -212,6 +215,12 @@ fn prepared_walls<'a>(walls: &'a [Wall], kinematic: &[KinematicBody]) -> Vec<Pre
 #[inline(always)]
 fn omega_of(b: &Body, q: &Quat, l: &Vec3) -> Vec3 {
     if b.isotropic { l * b.inv_inertia.x } else { omega_from_angular_momentum(q, &b.inv_inertia, l) }
+}
+
+thread_local! {
+    /// Each thread's contact batch, kept from step to step: zeroing a new one (16 KB) every step
+    /// showed in profiles.
+    static BATCH: std::cell::Cell<Option<Box<PairBatch>>> = const { std::cell::Cell::new(None) };
 }
 
 /// Wall contacts of the last step, kept in the parts the contact phase made them in (contiguous sphere
@@ -489,6 +498,7 @@ impl DemWorld {
             inv_mass: 1.0 / t.mass_kg,
             inv_inertia,
             isotropic,
+            centred: t.len() == 1 && t.offsets[0] == Vec3::zeros(),
             template: spec.template as u32,
             first,
             count: t.len() as u32,
@@ -695,11 +705,10 @@ impl DemWorld {
                 }
                 let s0 = b.first as usize - base;
                 for (k, s) in kin[s0..s0 + b.count as usize].iter_mut().enumerate() {
-                    let off = &offsets[b.first as usize + k];
-                    let (arm, sx, sv) = if b.count == 1 && off.x == 0.0 && off.y == 0.0 && off.z == 0.0 {
+                    let (arm, sx, sv) = if b.centred {
                         (Vec3::zeros(), x, v)
                     } else {
-                        let arm = q.transform_vector(off);
+                        let arm = q.transform_vector(&offsets[b.first as usize + k]);
                         (arm, x + arm, v + w.cross(&arm))
                     };
                     s.arm = arm;
@@ -914,60 +923,66 @@ impl DemWorld {
         let work = |((((range, out), hist), acc), cost): Part<'_>| {
             let base = nl.row_start[range.start] as usize;
             let mut pair_contacts = 0usize;
+            // The touching pairs go through the batched law (`contact::batch`) in list order; each
+            // batch's forces are scattered back and summed per row in that order, as one pair at a
+            // time would.
+            let mut batch = BATCH.take().unwrap_or_default();
+            let flush =
+                |batch: &mut PairBatch, out: &mut [PairOut], hist: &mut [ContactHistory], acc: &mut [(Vec3, Vec3)]| {
+                    batch.evaluate(&opts, dt, hist);
+                    for l in 0..batch.len() {
+                        let (row, slot) = (batch.row[l] as usize, batch.slot[l] as usize);
+                        let f = Vec3::new(batch.f[0][l], batch.f[1][l], batch.f[2][l]);
+                        let a = &mut acc[row];
+                        a.0 += f;
+                        a.1 += Vec3::new(batch.ti[0][l], batch.ti[1][l], batch.ti[2][l]);
+                        hist[slot].xi = batch.xi(l);
+                        out[slot] =
+                            PairOut { f, tj: Vec3::new(batch.tj[0][l], batch.tj[1][l], batch.tj[2][l]), active: true };
+                    }
+                    batch.clear();
+                };
             for i in range.clone() {
                 let ki = &kin[i];
-                cost[i - range.start] = 0;
-                let mut fi = Vec3::zeros();
-                let mut ti = Vec3::zeros();
+                let row = i - range.start;
+                acc[row] = (Vec3::zeros(), Vec3::zeros());
+                cost[row] = 1 + nl.row(i).len() as u32;
                 for k in nl.row(i) {
                     let j = nl.cols[k] as usize;
                     let pj = &xr[j];
                     let d = Vec3::new(ki.x.x - pj[0], ki.x.y - pj[1], ki.x.z - pj[2]);
                     let dist2 = d.norm_squared();
                     let rs = ki.r + pj[3];
-                    let o = &mut out[k - base];
-                    let h = &mut hist[k - base];
+                    let slot = k - base;
                     if dist2 >= rs * rs {
                         // Only a contact that just opened needs clearing.
-                        if o.active {
-                            *o = PairOut::default();
-                            *h = ContactHistory::default();
+                        if out[slot].active {
+                            out[slot] = PairOut::default();
+                            hist[slot] = ContactHistory::default();
                         }
                         continue;
                     }
                     let kj = &kin[j];
                     pair_contacts += 1;
-                    cost[i - range.start] += 3;
-                    let dist = dist2.sqrt();
-                    let nrm = d / dist;
-                    let delta = rs - dist;
-                    let ci = nrm * (-(ki.r - 0.5 * delta));
-                    let cj = nrm * (kj.r - 0.5 * delta);
-                    let vi = ki.v + ki.w.cross(&ci);
-                    let vj = kj.v + kj.w.cross(&cj);
-                    let arm_i = ki.arm + ci;
-                    let arm_j = kj.arm + cj;
-                    let k_ij = mats.constants(ki.mat, kj.mat);
-                    let (ai, aj) = if type_a && k_ij.mu_r > 0.0 { (arm_i.norm(), arm_j.norm()) } else { (0.0, 0.0) };
-                    let input = ContactInput {
-                        normal: nrm,
-                        overlap: delta,
-                        r_eff: ki.r * kj.r / rs,
-                        m_eff: ki.m * kj.m / (ki.m + kj.m),
-                        v_rel: vi - vj,
-                        omega_i: ki.w,
-                        omega_j: kj.w,
-                        arm_i: ai,
-                        arm_j: aj,
-                    };
-                    let res = hertz_mindlin(&input, k_ij, &opts, h, dt);
-                    fi += res.force;
-                    ti += arm_i.cross(&res.force) + res.roll_torque_i;
-                    *o = PairOut { f: res.force, tj: arm_j.cross(&(-res.force)) + res.roll_torque_j, active: true };
+                    cost[row] += 3;
+                    batch.push(
+                        row as u32,
+                        slot as u32,
+                        &d,
+                        dist2,
+                        rs,
+                        PairSide { v: &ki.v, w: &ki.w, arm: &ki.arm, r: ki.r, m: ki.m },
+                        PairSide { v: &kj.v, w: &kj.w, arm: &kj.arm, r: kj.r, m: kj.m },
+                        &hist[slot].xi,
+                        mats.constants(ki.mat, kj.mat),
+                    );
+                    if batch.is_full() {
+                        flush(&mut batch, out, hist, acc);
+                    }
                 }
-                acc[i - range.start] = (fi, ti);
-                cost[i - range.start] += 1 + nl.row(i).len() as u32;
             }
+            flush(&mut batch, out, hist, acc);
+            BATCH.set(Some(batch));
             // Walls, sphere by sphere.
             let mut start = Vec::with_capacity(range.len() + 1);
             start.push(0u32);
@@ -978,7 +993,7 @@ impl DemWorld {
             let mut scratch = Vec::new();
             let mut mesh_out = Vec::new();
             for i in range.clone() {
-                let s = kin[i];
+                let s = &kin[i];
                 let before = wc.len();
                 let old = old_store.of_sphere(i);
                 let mut used = [false; 16];

@@ -1,0 +1,548 @@
+//! Sphere–sphere contacts evaluated a batch at a time, one array per quantity (struct of arrays), so
+//! that the compiler evaluates several contacts per instruction (SIMD).
+//!
+//! A contact's chain of square roots and divisions (distance, normal, √(R*δ), √(S_n m*), the Coulomb
+//! cap) is long and serial; one contact at a time, the core waits on it. Here the phase that finds the
+//! touching pairs gathers them into a [`PairBatch`]; [`PairBatch::evaluate`] then runs the geometry and
+//! the law of [`hertz_mindlin`] lane by lane over the whole batch, with the branches of the scalar law
+//! turned into selects, and the caller scatters the results back to the pairs in their list order.
+//!
+//! Every lane performs exactly the floating-point operations of the scalar law, in the same order (the
+//! two sliding branches share one square root of whichever quantity their branch would have taken), so
+//! the results are bitwise those of [`hertz_mindlin`]: the batch changes the speed, not the numbers.
+//! On x86-64 the lane loops are compiled twice, for the baseline (SSE2, 2 lanes) and for AVX2 (4 lanes),
+//! and the AVX2 copy is chosen at run time where the CPU has it; IEEE arithmetic is the same in both,
+//! and Rust never contracts a multiply and an add into a fused one, so the choice cannot change a bit.
+//!
+//! The elastic–plastic rolling model (type C, `epsd`) carries a rolling history and runs through the
+//! scalar [`hertz_mindlin`] per lane, after the batched geometry.
+
+use super::hertz_mindlin::{ContactHistory, ContactInput, hertz_mindlin};
+use crate::material::{ContactOptions, PairConstants, RollingModel};
+use crate::math::{Real, Vec3};
+
+/// Contacts per batch: enough to fill the vector lanes many times over, small enough (about 16 KB of
+/// arrays) to stay in the first-level cache.
+pub(crate) const BATCH: usize = 32;
+
+type Lane = [Real; BATCH];
+type Lane3 = [Lane; 3];
+
+/// One sphere of a pair as the batch reads it.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct PairSide<'a> {
+    /// Velocity of the sphere's centre (m/s).
+    pub v: &'a Vec3,
+    /// Angular velocity of its body (rad/s).
+    pub w: &'a Vec3,
+    /// Lever arm from the body's centre of mass to the sphere's centre (m).
+    pub arm: &'a Vec3,
+    /// Radius (m).
+    pub r: Real,
+    /// Mass of its body (kg).
+    pub m: Real,
+}
+
+/// Up to [`BATCH`] touching sphere pairs: their inputs, and after [`PairBatch::evaluate`] their forces
+/// and torques.
+#[derive(Clone, Debug)]
+pub(crate) struct PairBatch {
+    len: usize,
+    /// The caller's row (first sphere) of each contact.
+    pub row: [u32; BATCH],
+    /// The caller's pair slot of each contact.
+    pub slot: [u32; BATCH],
+    d: Lane3,
+    dist2: Lane,
+    rs: Lane,
+    ri: Lane,
+    rj: Lane,
+    mi: Lane,
+    mj: Lane,
+    vi: Lane3,
+    wi: Lane3,
+    arm_i: Lane3,
+    vj: Lane3,
+    wj: Lane3,
+    arm_j: Lane3,
+    /// Tangential history ξ (m): in before [`PairBatch::evaluate`], advanced after it.
+    xi: Lane3,
+    e_star: Lane,
+    g_star: Lane,
+    damping: Lane,
+    tdr: Lane,
+    mu_s: Lane,
+    mu_r: Lane,
+    // Geometry (evaluate's first pass).
+    n: Lane3,
+    delta: Lane,
+    r_eff: Lane,
+    m_eff: Lane,
+    v_rel: Lane3,
+    /// Force on the first sphere (N).
+    pub f: Lane3,
+    /// Torque on the first sphere's body about its centre of mass (N·m).
+    pub ti: Lane3,
+    /// Torque on the second sphere's body about its centre of mass (N·m).
+    pub tj: Lane3,
+}
+
+impl Default for PairBatch {
+    fn default() -> Self {
+        let z = [0.0; BATCH];
+        let z3 = [z; 3];
+        Self {
+            len: 0,
+            row: [0; BATCH],
+            slot: [0; BATCH],
+            d: z3,
+            dist2: z,
+            rs: z,
+            ri: z,
+            rj: z,
+            mi: z,
+            mj: z,
+            vi: z3,
+            wi: z3,
+            arm_i: z3,
+            vj: z3,
+            wj: z3,
+            arm_j: z3,
+            xi: z3,
+            e_star: z,
+            g_star: z,
+            damping: z,
+            tdr: z,
+            mu_s: z,
+            mu_r: z,
+            n: z3,
+            delta: z,
+            r_eff: z,
+            m_eff: z,
+            v_rel: z3,
+            f: z3,
+            ti: z3,
+            tj: z3,
+        }
+    }
+}
+
+#[inline(always)]
+fn set3(a: &mut Lane3, l: usize, v: &Vec3) {
+    a[0][l] = v.x;
+    a[1][l] = v.y;
+    a[2][l] = v.z;
+}
+
+/// The tangential history after the batch, lane `l`.
+#[inline(always)]
+fn get3(a: &Lane3, l: usize) -> Vec3 {
+    Vec3::new(a[0][l], a[1][l], a[2][l])
+}
+
+impl PairBatch {
+    /// Contacts in the batch.
+    #[inline]
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether the batch holds [`BATCH`] contacts.
+    #[inline]
+    pub fn is_full(&self) -> bool {
+        self.len == BATCH
+    }
+
+    /// Empties the batch (its arrays are overwritten by the next pushes).
+    #[inline]
+    pub fn clear(&mut self) {
+        self.len = 0;
+    }
+
+    /// Adds a touching pair: `d` = x_i − x_j (m), `dist2` = |d|² (m²), `rs` = r_i + r_j (m), its
+    /// tangential history `xi` (m) and its material constants.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    pub fn push(
+        &mut self,
+        row: u32,
+        slot: u32,
+        d: &Vec3,
+        dist2: Real,
+        rs: Real,
+        i: PairSide<'_>,
+        j: PairSide<'_>,
+        xi: &Vec3,
+        k: &PairConstants,
+    ) {
+        let l = self.len;
+        self.row[l] = row;
+        self.slot[l] = slot;
+        set3(&mut self.d, l, d);
+        self.dist2[l] = dist2;
+        self.rs[l] = rs;
+        self.ri[l] = i.r;
+        self.rj[l] = j.r;
+        self.mi[l] = i.m;
+        self.mj[l] = j.m;
+        set3(&mut self.vi, l, i.v);
+        set3(&mut self.wi, l, i.w);
+        set3(&mut self.arm_i, l, i.arm);
+        set3(&mut self.vj, l, j.v);
+        set3(&mut self.wj, l, j.w);
+        set3(&mut self.arm_j, l, j.arm);
+        set3(&mut self.xi, l, xi);
+        self.e_star[l] = k.e_star;
+        self.g_star[l] = k.g_star;
+        self.damping[l] = k.damping;
+        self.tdr[l] = k.tangential_damping_ratio;
+        self.mu_s[l] = k.mu_s;
+        self.mu_r[l] = k.mu_r;
+        self.len = l + 1;
+    }
+
+    /// The advanced tangential history of contact `l` (m).
+    #[inline]
+    pub fn xi(&self, l: usize) -> Vec3 {
+        get3(&self.xi, l)
+    }
+
+    /// Evaluates every contact of the batch over the time step `dt` (s): fills [`PairBatch::f`],
+    /// [`PairBatch::ti`], [`PairBatch::tj`] and advances the histories. `hist` is the caller's pair
+    /// history array indexed by [`PairBatch::slot`]; only the `epsd` rolling model reads or writes it
+    /// here (the others keep ξ in the batch, see [`PairBatch::xi`]).
+    pub fn evaluate(&mut self, opts: &ContactOptions, dt: Real, hist: &mut [ContactHistory]) {
+        let type_a = matches!(opts.rolling, RollingModel::ConstantTorque);
+        let passes =
+            Passes { law: !matches!(opts.rolling, RollingModel::Epsd { .. }), clamp: opts.clamp_normal_force, type_a };
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU was just found to support AVX2, the only requirement of `run_avx2`.
+                #[allow(unsafe_code)]
+                unsafe {
+                    run_avx2(self, passes, dt)
+                };
+            } else {
+                run(self, passes, dt);
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        run(self, passes, dt);
+        if !passes.law {
+            self.scalar_law(opts, dt, hist);
+        }
+    }
+
+    /// Normal, overlap, effective radius and mass, relative velocity of the contact points, and the
+    /// lever arms from each body's centre of mass to the contact point (stored back into `arm_i/j`).
+    #[inline(always)]
+    fn geometry(&mut self) {
+        for l in 0..BATCH {
+            let dist = self.dist2[l].sqrt();
+            let (nx, ny, nz) = (self.d[0][l] / dist, self.d[1][l] / dist, self.d[2][l] / dist);
+            let delta = self.rs[l] - dist;
+            let si = -(self.ri[l] - 0.5 * delta);
+            let sj = self.rj[l] - 0.5 * delta;
+            let (cix, ciy, ciz) = (nx * si, ny * si, nz * si);
+            let (cjx, cjy, cjz) = (nx * sj, ny * sj, nz * sj);
+            let (wix, wiy, wiz) = (self.wi[0][l], self.wi[1][l], self.wi[2][l]);
+            let (wjx, wjy, wjz) = (self.wj[0][l], self.wj[1][l], self.wj[2][l]);
+            let vix = self.vi[0][l] + (wiy * ciz - wiz * ciy);
+            let viy = self.vi[1][l] + (wiz * cix - wix * ciz);
+            let viz = self.vi[2][l] + (wix * ciy - wiy * cix);
+            let vjx = self.vj[0][l] + (wjy * cjz - wjz * cjy);
+            let vjy = self.vj[1][l] + (wjz * cjx - wjx * cjz);
+            let vjz = self.vj[2][l] + (wjx * cjy - wjy * cjx);
+            self.arm_i[0][l] += cix;
+            self.arm_i[1][l] += ciy;
+            self.arm_i[2][l] += ciz;
+            self.arm_j[0][l] += cjx;
+            self.arm_j[1][l] += cjy;
+            self.arm_j[2][l] += cjz;
+            self.n[0][l] = nx;
+            self.n[1][l] = ny;
+            self.n[2][l] = nz;
+            self.delta[l] = delta;
+            self.r_eff[l] = self.ri[l] * self.rj[l] / self.rs[l];
+            self.m_eff[l] = self.mi[l] * self.mj[l] / (self.mi[l] + self.mj[l]);
+            self.v_rel[0][l] = vix - vjx;
+            self.v_rel[1][l] = viy - vjy;
+            self.v_rel[2][l] = viz - vjz;
+        }
+    }
+
+    /// [`hertz_mindlin`] without the `epsd` rolling model, lane by lane, branches as selects; then the
+    /// torques about both bodies' centres of mass.
+    #[inline(always)]
+    fn law(&mut self, clamp: bool, type_a: bool, dt: Real) {
+        for l in 0..BATCH {
+            let (nx, ny, nz) = (self.n[0][l], self.n[1][l], self.n[2][l]);
+            let (vx, vy, vz) = (self.v_rel[0][l], self.v_rel[1][l], self.v_rel[2][l]);
+            let delta = self.delta[l];
+            let sqrt_rd = (self.r_eff[l] * delta).sqrt();
+            let s_n = 2.0 * self.e_star[l] * sqrt_rd;
+            let fn_elastic = (2.0 / 3.0) * s_n * delta;
+            let vn = vx * nx + vy * ny + vz * nz;
+            let gamma_n = self.damping[l] * (s_n * self.m_eff[l]).sqrt();
+            let mut fn_total = fn_elastic - gamma_n * vn;
+            if clamp && fn_total < 0.0 {
+                fn_total = 0.0;
+            }
+            let (vtx, vty, vtz) = (vx - nx * vn, vy - ny * vn, vz - nz * vn);
+            // The history onto the tangent plane, its length kept (see `onto_tangent_plane`).
+            let (hx, hy, hz) = (self.xi[0][l], self.xi[1][l], self.xi[2][l]);
+            let hn = nx * hx + ny * hy + nz * hz;
+            let (px, py, pz) = (hx - nx * hn, hy - ny * hn, hz - nz * hn);
+            let len0_sq = hx * hx + hy * hy + hz * hz;
+            let len1_sq = px * px + py * py + pz * pz;
+            let keep = hn * hn <= 1e-8 * len0_sq || len1_sq <= 0.0;
+            let rescale = if keep { 1.0 } else { (len0_sq / len1_sq).sqrt() };
+            let (mut xx, mut xy, mut xz) = (px * rescale, py * rescale, pz * rescale);
+            xx += vtx * dt;
+            xy += vty * dt;
+            xz += vtz * dt;
+            let s_t = 8.0 * self.g_star[l] * sqrt_rd;
+            let (sx, sy, sz) = (xx * -s_t, xy * -s_t, xz * -s_t);
+            let f_limit = self.mu_s[l] * fn_total.abs();
+            let spring_sq = sx * sx + sy * sy + sz * sz;
+            let lim_sq = f_limit * f_limit;
+            let slide = spring_sq > lim_sq;
+            let gamma_t = gamma_n * self.tdr[l];
+            let (gx, gy, gz) = (sx - vtx * gamma_t, sy - vty * gamma_t, sz - vtz * gamma_t);
+            let f_sq = gx * gx + gy * gy + gz * gz;
+            let over = f_sq > lim_sq;
+            // Sliding on the spring alone, or spring + damping over the cap: one root serves both.
+            let ratio = f_limit / (if slide { spring_sq } else { f_sq }).sqrt();
+            let (ftx, fty, ftz) = if slide {
+                (sx * ratio, sy * ratio, sz * ratio)
+            } else if over {
+                (gx * ratio, gy * ratio, gz * ratio)
+            } else {
+                (gx, gy, gz)
+            };
+            if slide {
+                xx *= ratio;
+                xy *= ratio;
+                xz *= ratio;
+            }
+            self.xi[0][l] = xx;
+            self.xi[1][l] = xy;
+            self.xi[2][l] = xz;
+            let fx = nx * fn_total + ftx;
+            let fy = ny * fn_total + fty;
+            let fz = nz * fn_total + ftz;
+            // Type A rolling: a constant torque against each body's rotation.
+            let (mut rix, mut riy, mut riz) = (0.0, 0.0, 0.0);
+            let (mut rjx, mut rjy, mut rjz) = (0.0, 0.0, 0.0);
+            if type_a {
+                let mu_r = self.mu_r[l];
+                let fn_abs = fn_total.abs();
+                let (ax, ay, az) = (self.arm_i[0][l], self.arm_i[1][l], self.arm_i[2][l]);
+                let (bx, by, bz) = (self.arm_j[0][l], self.arm_j[1][l], self.arm_j[2][l]);
+                let arm_i = (ax * ax + ay * ay + az * az).sqrt();
+                let arm_j = (bx * bx + by * by + bz * bz).sqrt();
+                let (wix, wiy, wiz) = (self.wi[0][l], self.wi[1][l], self.wi[2][l]);
+                let (wjx, wjy, wjz) = (self.wj[0][l], self.wj[1][l], self.wj[2][l]);
+                let wi = (wix * wix + wiy * wiy + wiz * wiz).sqrt();
+                let wj = (wjx * wjx + wjy * wjy + wjz * wjz).sqrt();
+                let si = -mu_r * fn_abs * arm_i / wi;
+                let sj = -mu_r * fn_abs * arm_j / wj;
+                if mu_r > 0.0 && wi > 0.0 {
+                    (rix, riy, riz) = (wix * si, wiy * si, wiz * si);
+                }
+                if mu_r > 0.0 && wj > 0.0 {
+                    (rjx, rjy, rjz) = (wjx * sj, wjy * sj, wjz * sj);
+                }
+            }
+            self.f[0][l] = fx;
+            self.f[1][l] = fy;
+            self.f[2][l] = fz;
+            let (ax, ay, az) = (self.arm_i[0][l], self.arm_i[1][l], self.arm_i[2][l]);
+            self.ti[0][l] = (ay * fz - az * fy) + rix;
+            self.ti[1][l] = (az * fx - ax * fz) + riy;
+            self.ti[2][l] = (ax * fy - ay * fx) + riz;
+            let (bx, by, bz) = (self.arm_j[0][l], self.arm_j[1][l], self.arm_j[2][l]);
+            let (mx, my, mz) = (-fx, -fy, -fz);
+            self.tj[0][l] = (by * mz - bz * my) + rjx;
+            self.tj[1][l] = (bz * mx - bx * mz) + rjy;
+            self.tj[2][l] = (bx * my - by * mx) + rjz;
+        }
+    }
+
+    /// The scalar law per contact after the batched geometry (the `epsd` rolling model).
+    fn scalar_law(&mut self, opts: &ContactOptions, dt: Real, hist: &mut [ContactHistory]) {
+        for l in 0..self.len {
+            let arm_i = get3(&self.arm_i, l);
+            let arm_j = get3(&self.arm_j, l);
+            let k = PairConstants {
+                e_star: self.e_star[l],
+                g_star: self.g_star[l],
+                damping: self.damping[l],
+                tangential_damping_ratio: self.tdr[l],
+                mu_s: self.mu_s[l],
+                mu_r: self.mu_r[l],
+            };
+            let input = ContactInput {
+                normal: get3(&self.n, l),
+                overlap: self.delta[l],
+                r_eff: self.r_eff[l],
+                m_eff: self.m_eff[l],
+                v_rel: get3(&self.v_rel, l),
+                omega_i: get3(&self.wi, l),
+                omega_j: get3(&self.wj, l),
+                arm_i: 0.0,
+                arm_j: 0.0,
+            };
+            let h = &mut hist[self.slot[l] as usize];
+            let res = hertz_mindlin(&input, &k, opts, h, dt);
+            set3(&mut self.xi, l, &h.xi);
+            set3(&mut self.f, l, &res.force);
+            set3(&mut self.ti, l, &(arm_i.cross(&res.force) + res.roll_torque_i));
+            set3(&mut self.tj, l, &(arm_j.cross(&(-res.force)) + res.roll_torque_j));
+        }
+    }
+}
+
+/// What the lane passes compute.
+#[derive(Clone, Copy, Debug)]
+struct Passes {
+    /// Run the batched law (else only the geometry; the `epsd` law then runs per contact).
+    law: bool,
+    /// Clamp the normal force at zero.
+    clamp: bool,
+    /// Type-A (constant torque) rolling resistance.
+    type_a: bool,
+}
+
+/// The lane passes for the baseline instruction set.
+#[inline(always)]
+fn run(b: &mut PairBatch, passes: Passes, dt: Real) {
+    b.geometry();
+    if passes.law {
+        b.law(passes.clamp, passes.type_a, dt);
+    }
+}
+
+/// The lane passes compiled with AVX2 enabled (4 lanes of f64 per instruction).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn run_avx2(b: &mut PairBatch, passes: Passes, dt: Real) {
+    run(b, passes, dt)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::material::{Material, PairParams};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn v(rng: &mut ChaCha8Rng, s: Real) -> Vec3 {
+        Vec3::new(rng.random_range(-s..s), rng.random_range(-s..s), rng.random_range(-s..s))
+    }
+
+    /// The batch gives the scalar law's bits, over random contacts that stick, slide, spin and roll,
+    /// for every rolling model and with the normal-force clamp on and off.
+    #[test]
+    fn batch_is_bitwise_the_scalar_law() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let m1 = Material::from_youngs(3.0e7, 0.344, 1000.0);
+        let m2 = Material::from_youngs(2.0e11, 0.3, 7800.0);
+        let rollings = [RollingModel::None, RollingModel::ConstantTorque, RollingModel::Epsd { damping_ratio: 0.3 }];
+        for rolling in rollings {
+            for clamp in [false, true] {
+                let opts = ContactOptions { rolling, clamp_normal_force: clamp };
+                let mut batch = PairBatch::default();
+                let mut hist = vec![ContactHistory::default(); BATCH];
+                let mut expect = Vec::new();
+                let mut sliding = 0;
+                for l in 0..BATCH - 3 {
+                    let e = rng.random_range(0.05..0.95);
+                    let mu_r = if l % 3 == 0 { 0.0 } else { rng.random_range(0.0..0.1) };
+                    let k = PairConstants::new(
+                        &m1,
+                        if l % 2 == 0 { &m1 } else { &m2 },
+                        &PairParams {
+                            restitution: e,
+                            static_friction: rng.random_range(0.0..0.8),
+                            rolling_friction: mu_r,
+                        },
+                    );
+                    let (ri, rj) = (rng.random_range(0.01..0.015), rng.random_range(0.01..0.015));
+                    let (mi, mj) = (rng.random_range(0.005..0.02), rng.random_range(0.005..0.02));
+                    let rs = ri + rj;
+                    let dir = v(&mut rng, 1.0).normalize();
+                    let d = dir * (rs * rng.random_range(0.97..0.9999));
+                    let dist2 = d.norm_squared();
+                    let (vi, vj) = (v(&mut rng, 2.0), v(&mut rng, 2.0));
+                    let (wi, wj) = if l % 5 == 0 {
+                        (Vec3::zeros(), v(&mut rng, 50.0))
+                    } else {
+                        (v(&mut rng, 50.0), v(&mut rng, 50.0))
+                    };
+                    let (armi, armj) = (v(&mut rng, 0.02), v(&mut rng, 0.02));
+                    let h0 = ContactHistory {
+                        xi: if l % 4 == 0 { Vec3::zeros() } else { v(&mut rng, 1e-4) },
+                        roll: v(&mut rng, 1e-5),
+                    };
+                    hist[l] = h0;
+                    batch.push(
+                        l as u32,
+                        l as u32,
+                        &d,
+                        dist2,
+                        rs,
+                        PairSide { v: &vi, w: &wi, arm: &armi, r: ri, m: mi },
+                        PairSide { v: &vj, w: &wj, arm: &armj, r: rj, m: mj },
+                        &h0.xi,
+                        &k,
+                    );
+                    // The scalar reference: the world's former per-pair code.
+                    let dist = dist2.sqrt();
+                    let nrm = d / dist;
+                    let delta = rs - dist;
+                    let ci = nrm * (-(ri - 0.5 * delta));
+                    let cj = nrm * (rj - 0.5 * delta);
+                    let arm_i = armi + ci;
+                    let arm_j = armj + cj;
+                    let type_a = matches!(rolling, RollingModel::ConstantTorque);
+                    let (ai, aj) = if type_a && k.mu_r > 0.0 { (arm_i.norm(), arm_j.norm()) } else { (0.0, 0.0) };
+                    let input = ContactInput {
+                        normal: nrm,
+                        overlap: delta,
+                        r_eff: ri * rj / rs,
+                        m_eff: mi * mj / (mi + mj),
+                        v_rel: (vi + wi.cross(&ci)) - (vj + wj.cross(&cj)),
+                        omega_i: wi,
+                        omega_j: wj,
+                        arm_i: ai,
+                        arm_j: aj,
+                    };
+                    let mut h = h0;
+                    let res = hertz_mindlin(&input, &k, &opts, &mut h, 1e-5);
+                    sliding += res.sliding as usize;
+                    expect.push((
+                        res.force,
+                        arm_i.cross(&res.force) + res.roll_torque_i,
+                        arm_j.cross(&(-res.force)) + res.roll_torque_j,
+                        h,
+                    ));
+                }
+                // Both branches of the Coulomb cap are exercised.
+                assert!(sliding > 2 && sliding < expect.len() - 2, "{sliding} of {} slide", expect.len());
+                batch.evaluate(&opts, 1e-5, &mut hist);
+                for (l, (f, ti, tj, h)) in expect.iter().enumerate() {
+                    let bits = |a: &Vec3| a.map(Real::to_bits);
+                    assert_eq!(bits(&get3(&batch.f, l)), bits(f), "force, lane {l}, {opts:?}");
+                    assert_eq!(bits(&get3(&batch.ti, l)), bits(ti), "torque i, lane {l}, {opts:?}");
+                    assert_eq!(bits(&get3(&batch.tj, l)), bits(tj), "torque j, lane {l}, {opts:?}");
+                    assert_eq!(bits(&batch.xi(l)), bits(&h.xi), "history, lane {l}, {opts:?}");
+                    if matches!(rolling, RollingModel::Epsd { .. }) {
+                        assert_eq!(bits(&hist[l].roll), bits(&h.roll), "rolling history, lane {l}");
+                    }
+                }
+            }
+        }
+    }
+}
