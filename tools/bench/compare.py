@@ -25,6 +25,7 @@ import json
 import os
 import resource
 import statistics
+import concurrent.futures
 import subprocess
 import sys
 import time
@@ -42,9 +43,10 @@ PLAN: list[tuple[str, int]] = [
 
 
 def run_ours(binary: str, case: str, threads: int, timeout: float | None,
-             settle: int | None = None, timed: int | None = None) -> dict:
-    """Ours, with the same settling and timed step counts as the peer when given."""
-    cmd = [binary, "bench", "--case", case, "--threads", str(threads), "--json"]
+             settle: int | None = None, timed: int | None = None, prefix: list[str] | None = None) -> dict:
+    """Ours, with the same settling and timed step counts as the peer when given; `prefix` is put
+    before the command (e.g. `taskset -c 0`)."""
+    cmd = (prefix or []) + [binary, "bench", "--case", case, "--threads", str(threads), "--json"]
     if settle is not None:
         cmd += ["--settle", str(settle)]
     if timed is not None:
@@ -156,6 +158,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="override the peer's settle/timed step counts for a case (repeatable)")
     ap.add_argument("--timeout", type=float, default=None, help="per-run timeout in seconds")
     ap.add_argument("--keep", type=Path, default=None, help="copy each peer run directory here")
+    ap.add_argument("--concurrent", action="store_true",
+                    help="one-thread/one-rank cases: run ours and the peer at the same time, each pinned to its own "
+                         "core (swapped every pair), so that both see the same machine; for noisy (shared) machines")
     ap.add_argument("--json", type=Path, default=None, help="write all runs and medians to this file")
     a = ap.parse_args(argv)
 
@@ -176,6 +181,21 @@ def main(argv: list[str] | None = None) -> int:
         case = lg.case_with_steps(case_name, *steps.get(case_name, (None, None)))
         ours_runs, peer_runs = [], []
         for p in range(a.pairs):
+            if a.concurrent and n == 1 and do_ours and do_peer:
+                cores = (0, 1) if p % 2 == 0 else (1, 0)
+                with concurrent.futures.ThreadPoolExecutor(2) as ex:
+                    fo = ex.submit(run_ours, a.ours, case_name, n, a.timeout, case.settle_steps,
+                                   case.timed_steps, ["taskset", "-c", str(cores[0])])
+                    fp = ex.submit(lg.run_peer, case, n, binary, a.keep, a.timeout, True,
+                                   ["taskset", "-c", str(cores[1])])
+                    ro, rp = fo.result(), fp.result()
+                ro["concurrent_core"], rp["concurrent_core"] = cores
+                ours_runs.append(ro)
+                peer_runs.append(rp)
+                print(f"[{case_name} n={n} pair {p + 1}/{a.pairs}] concurrent: ours {ro['sphere_steps_per_s'] / 1e6:.3f} M "
+                      f"(core {cores[0]}), peer {rp['sphere_steps_per_s'] / 1e6:.3f} M (core {cores[1]})",
+                      file=sys.stderr, flush=True)
+                continue
             if do_ours:
                 busy = busy_cores()
                 r, other = watched(run_ours, a.ours, case_name, n, a.timeout,
@@ -194,12 +214,17 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"[{case_name} n={n} pair {p + 1}/{a.pairs}] peer {r['sphere_steps_per_s'] / 1e6:.3f} M "
                       f"(loop {r['loop_s']:.2f} s, {r['steps']} steps, contacts/sphere "
                       f"{r.get('contacts_per_sphere', float('nan')):.2f}){note}", file=sys.stderr, flush=True)
+        pair_ratios = [o["sphere_steps_per_s"] / q["sphere_steps_per_s"] for o, q in zip(ours_runs, peer_runs)]
         om = median([r["sphere_steps_per_s"] for r in ours_runs])
         pm = median([r["sphere_steps_per_s"] for r in peer_runs])
         results.append({
             "case": case_name, "threads": n,
             "ours_median": om, "peer_median": pm,
             "ratio": (om / pm) if (om and pm) else None,
+            # The ratio within each pair (run back to back, or at once with --concurrent), then its
+            # median: steadier than the ratio of medians when the machine's speed drifts.
+            "pair_ratios": pair_ratios, "pair_ratio_median": median(pair_ratios),
+            "concurrent": bool(a.concurrent and n == 1),
             "ours_contacts_per_sphere": median([r["contacts_per_sphere"] for r in ours_runs
                                                 if r.get("contacts_per_sphere") is not None]),
             "peer_contacts_per_sphere": median([r["contacts_per_sphere"] for r in peer_runs
@@ -208,14 +233,15 @@ def main(argv: list[str] | None = None) -> int:
             "ours_runs": ours_runs, "peer_runs": peer_runs,
         })
 
-    hdr = f"{'case':<10} {'n':>2} {'ours M/s':>9} {'peer M/s':>9} {'ours/peer':>9} {'ours c/s':>8} {'peer c/s':>8}"
+    hdr = (f"{'case':<10} {'n':>2} {'ours M/s':>9} {'peer M/s':>9} {'ours/peer':>9} {'pairwise':>9} "
+           f"{'ours c/s':>8} {'peer c/s':>8}")
     print(hdr)
     print("-" * len(hdr))
     for r in results:
         print(f"{r['case']:<10} {r['threads']:>2} {fmt(r['ours_median'], 1e6):>9} {fmt(r['peer_median'], 1e6):>9} "
-              f"{fmt(r['ratio']):>9} {fmt(r['ours_contacts_per_sphere']):>8} {fmt(r['peer_contacts_per_sphere']):>8}")
+              f"{fmt(r['ratio']):>9} {fmt(r['pair_ratio_median']):>9} {fmt(r['ours_contacts_per_sphere']):>8} {fmt(r['peer_contacts_per_sphere']):>8}")
     print("(M/s = median million sphere-steps per second; n = threads (ours) / MPI ranks (peer); "
-          "c/s = contacts per sphere incl. walls after settling)")
+          "pairwise = median of the ratio within each pair; c/s = contacts per sphere incl. walls after settling)")
     if a.json:
         a.json.write_text(json.dumps({
             "generated": time.strftime("%Y-%m-%dT%H:%M:%S%z"),

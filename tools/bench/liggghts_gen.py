@@ -275,8 +275,10 @@ def _dist(a: dict, b: dict) -> float:
 
 
 def run_peer(case: Case, ranks: int, binary: str | None = None, keep: Path | None = None,
-             timeout: float | None = None, analyse_dumps: bool = True) -> dict:
-    """Run LIGGGHTS once; return a dict shaped like canetwin's bench JSON plus extras."""
+             timeout: float | None = None, analyse_dumps: bool = True,
+             prefix: list[str] | None = None) -> dict:
+    """Run LIGGGHTS once; return a dict shaped like canetwin's bench JSON plus extras. `prefix` is put
+    before the command (e.g. `taskset -c 1` to pin it to a core)."""
     binary = binary or find_liggghts()
     if case.kind == "clump" and ranks != 1:
         raise ValueError("LIGGGHTS-PUBLIC multisphere is serial only")
@@ -285,7 +287,7 @@ def run_peer(case: Case, ranks: int, binary: str | None = None, keep: Path | Non
         args = prepare(case, tmp)
         oversub = False
         while True:
-            cmd = peer_command(binary, ranks, oversub) + args
+            cmd = (prefix or []) + peer_command(binary, ranks, oversub) + args
             t0 = time.perf_counter()
             proc = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True, timeout=timeout)
             wall = time.perf_counter() - t0
