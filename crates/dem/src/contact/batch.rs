@@ -21,7 +21,7 @@ use super::hertz_mindlin::{ContactHistory, ContactInput, hertz_mindlin};
 use crate::material::{ContactOptions, PairConstants, RollingModel};
 use crate::math::{Real, Vec3};
 
-/// Contacts per batch: enough to fill the vector lanes many times over, small enough (about 16 KB of
+/// Contacts per batch: enough to fill the vector lanes many times over, small enough (about 14 KB of
 /// arrays) to stay in the first-level cache.
 pub(crate) const BATCH: usize = 32;
 
@@ -236,6 +236,10 @@ impl PairBatch {
 
     /// Normal, overlap, effective radius and mass, relative velocity of the contact points, and the
     /// lever arms from each body's centre of mass to the contact point (stored back into `arm_i/j`).
+    ///
+    /// This pass and `law` run over all [`BATCH`] lanes, a fixed trip count that the
+    /// compiler vectorises without a remainder loop; the lanes past `len` hold an earlier batch's inputs
+    /// (or zeros) and their results are never read.
     #[inline(always)]
     fn geometry(&mut self) {
         for l in 0..BATCH {

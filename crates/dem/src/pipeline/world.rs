@@ -218,7 +218,7 @@ fn omega_of(b: &Body, q: &Quat, l: &Vec3) -> Vec3 {
 }
 
 thread_local! {
-    /// Each thread's contact batch, kept from step to step: zeroing a new one (16 KB) every step
+    /// Each thread's contact batch, kept from step to step: zeroing a new one (14 KB) every step
     /// showed in profiles.
     static BATCH: std::cell::Cell<Option<Box<PairBatch>>> = const { std::cell::Cell::new(None) };
 }
