@@ -21,6 +21,9 @@ pub struct TriMesh {
     pub vertices: Vec<Vec3>,
     /// Triangles as vertex indices.
     pub triangles: Vec<[u32; 3]>,
+    /// Each triangle's plane: unit normal and offset n·a (m), for a cheap rejection before the
+    /// closest-point test.
+    planes: Vec<(Vec3, Real)>,
     grid: TriGrid,
 }
 
@@ -77,7 +80,15 @@ impl TriMesh {
             return None;
         }
         let grid = TriGrid::build(&vertices, &triangles);
-        Some(Self { vertices, triangles, grid })
+        let planes = triangles
+            .iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|k| vertices[k as usize]);
+                let n = (b - a).cross(&(c - a)).normalize();
+                (n, n.dot(&a))
+            })
+            .collect();
+        Some(Self { vertices, triangles, planes, grid })
     }
 
     /// Reads a binary or ASCII STL file, scaling coordinates by `scale` (e.g. 0.001 for millimetres).
@@ -121,6 +132,19 @@ impl TriMesh {
     /// Contacts of a sphere (centre `c` in the mesh frame, radius `r`, m), appended to `out`.
     /// `scratch` is reused candidate storage.
     pub fn sphere_contacts(&self, c: &Vec3, r: Real, scratch: &mut Vec<(Real, u32, Vec3)>, out: &mut Vec<MeshContact>) {
+        self.contacts(c, r, scratch, out, true);
+    }
+
+    /// [`TriMesh::sphere_contacts`], with or without the rejection of triangles by their plane.
+    #[inline]
+    fn contacts(
+        &self,
+        c: &Vec3,
+        r: Real,
+        scratch: &mut Vec<(Real, u32, Vec3)>,
+        out: &mut Vec<MeshContact>,
+        by_plane: bool,
+    ) {
         scratch.clear();
         let g = &self.grid;
         let lo = ((c - Vec3::repeat(r) - g.origin) / g.cell).map(|x| x.floor());
@@ -138,11 +162,19 @@ impl TriMesh {
         let y1 = (hi.y as usize).min(g.dims[1] - 1);
         let z1 = (hi.z as usize).min(g.dims[2] - 1);
         let r2 = r * r;
+        // A triangle whose plane is farther than r cannot be touched. The margin (1e-12 m and 1e-9 r)
+        // is many orders above the rounding of either test, so no triangle the exact test would keep
+        // is dropped here: the contacts are the same bits as without this shortcut.
+        let reach = r + 1e-9 * r + 1e-12;
         for iz in z0..=z1 {
             for iy in y0..=y1 {
                 for ix in x0..=x1 {
                     let cell = (iz * g.dims[1] + iy) * g.dims[0] + ix;
                     for &t in &g.items[g.starts[cell] as usize..g.starts[cell + 1] as usize] {
+                        let (n, off) = &self.planes[t as usize];
+                        if by_plane && (n.dot(c) - off).abs() > reach {
+                            continue;
+                        }
                         let [a, b, cc] = self.triangles[t as usize].map(|k| self.vertices[k as usize]);
                         let p = closest_point_on_triangle(c, &a, &b, &cc);
                         let d2 = (c - p).norm_squared();
@@ -250,6 +282,69 @@ impl TriGrid {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// The rejection of triangles by their plane changes no contact: a rake-bar-like box, spheres all
+    /// around it (faces, edges, corners, and grazing within 1e-13 r of touching), the same bits with and
+    /// without it.
+    #[test]
+    fn plane_rejection_keeps_every_contact() {
+        let (hx, hy, hz) = (0.06, 0.0175, 0.005);
+        let v: Vec<Vec3> = (0..8)
+            .map(|k| {
+                Vec3::new(
+                    if k & 1 == 0 { -hx } else { hx },
+                    if k & 2 == 0 { -hy } else { hy },
+                    if k & 4 == 0 { -hz } else { hz },
+                )
+            })
+            .collect();
+        let t = vec![
+            [0, 2, 3],
+            [0, 3, 1],
+            [4, 5, 7],
+            [4, 7, 6],
+            [0, 1, 5],
+            [0, 5, 4],
+            [2, 6, 7],
+            [2, 7, 3],
+            [0, 4, 6],
+            [0, 6, 2],
+            [1, 3, 7],
+            [1, 7, 5],
+        ];
+        let m = TriMesh::new(v, t).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let r = 0.0125;
+        let (mut s, mut a, mut b) = (Vec::new(), Vec::new(), Vec::new());
+        let mut touching = 0;
+        for k in 0..20_000 {
+            let mut c = Vec3::new(
+                rng.random_range(-hx - r..hx + r),
+                rng.random_range(-hy - r..hy + r),
+                rng.random_range(-hz - r..hz + r),
+            );
+            if k % 4 == 0 {
+                // Grazing the top face: distance r (1 ± 1e-13).
+                c.z = hz + r * (1.0 + rng.random_range(-1e-13..1e-13));
+            }
+            a.clear();
+            b.clear();
+            m.contacts(&c, r, &mut s, &mut a, true);
+            m.contacts(&c, r, &mut s, &mut b, false);
+            let bits = |o: &[MeshContact]| -> Vec<[u64; 7]> {
+                o.iter()
+                    .map(|x| {
+                        let (p, n) = (x.point, x.normal);
+                        [p.x, p.y, p.z, n.x, n.y, n.z, x.overlap].map(Real::to_bits)
+                    })
+                    .collect()
+            };
+            assert_eq!(bits(&a), bits(&b), "sphere at {c:?}");
+            touching += !a.is_empty() as usize;
+        }
+        assert!(touching > 1000, "{touching} of 20000 queries touch");
+    }
 
     #[test]
     fn sphere_on_fine_flat_mesh_has_one_contact() {
