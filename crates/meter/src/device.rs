@@ -25,23 +25,9 @@ pub enum DeviceError {
     Uncalibrated(#[from] crate::surrogate::Uncalibrated),
 }
 
-/// A closed axis-aligned box as a triangle mesh (m).
+/// A closed axis-aligned box as a triangle mesh (m): [`TriMesh::cuboid`].
 pub fn cuboid(lo: Vec3, hi: Vec3) -> TriMesh {
-    let c = |i: usize| {
-        Vec3::new(
-            if i & 1 == 0 { lo.x } else { hi.x },
-            if i & 2 == 0 { lo.y } else { hi.y },
-            if i & 4 == 0 { lo.z } else { hi.z },
-        )
-    };
-    let v: Vec<Vec3> = (0..8).map(c).collect();
-    let quads = [[0, 1, 3, 2], [4, 6, 7, 5], [0, 4, 5, 1], [2, 3, 7, 6], [0, 2, 6, 4], [1, 5, 7, 3]];
-    let mut t = Vec::new();
-    for q in quads {
-        t.push([q[0], q[1], q[2]]);
-        t.push([q[0], q[2], q[3]]);
-    }
-    TriMesh::new(v, t).expect("a box has area")
+    TriMesh::cuboid(lo, hi).expect("a box has area")
 }
 
 /// `m` with every vertex's z (m) multiplied by `factor` (a bar made lower along its normal).
@@ -50,10 +36,9 @@ pub fn scaled_z(m: &TriMesh, factor: Real) -> TriMesh {
     TriMesh::new(v, m.triangles.clone()).expect("a mesh scaled by a positive factor keeps its area")
 }
 
-/// A planar quadrilateral `corner + i·e1 + j·e2` (i, j ∈ [0, 1]) as two triangles.
-fn quad(corner: Vec3, e1: Vec3, e2: Vec3) -> TriMesh {
-    let v = vec![corner, corner + e1, corner + e1 + e2, corner + e2];
-    TriMesh::new(v, vec![[0, 1, 2], [0, 2, 3]]).expect("a quad has area")
+/// The rectangle `corner + i·e1 + j·e2` (i, j ∈ [0, 1]; e1 ⟂ e2, m) as an analytic wall.
+fn rectangle(corner: Vec3, e1: Vec3, e2: Vec3) -> WallShape {
+    WallShape::rectangle(corner, e1, e2).expect("the device's plates have perpendicular edges of some length")
 }
 
 /// The floor as a triangle mesh without valley lines: z = √((a·x')² + (b·y')²) with a = tan(side slope),
@@ -181,18 +166,16 @@ impl Device {
             None if hw > cw => {
                 for (name, x0) in [("chain plate +x", cw), ("chain plate -x", -hw)] {
                     let corner = chain.origin + u * a_lo + n * plate_b + x * x0;
-                    let m = quad(corner, u * (cd - a_lo), x * (hw - cw));
-                    add_box_wall(world, name, WallShape::Mesh(Arc::new(m)));
+                    add_box_wall(world, name, rectangle(corner, u * (cd - a_lo), x * (hw - cw)));
                 }
             }
             None => {}
         }
         // The chain strip of the upward run: fixed in place, its surface moving at the chain speed.
         let chain_body = world.add_kinematic(KinematicBody::new("chain", Motion::External));
-        let strip = quad(chain.origin + n * r - x * cw, u * cd, x * c.width_m);
         world.add_wall(Wall {
             name: "chain".into(),
-            shape: WallShape::Mesh(Arc::new(strip)),
+            shape: rectangle(chain.origin + n * r - x * cw, u * cd, x * c.width_m),
             material: steel,
             body: chain_body,
         });
@@ -212,32 +195,29 @@ impl Device {
             world.add_wall(Wall { name: name.into(), shape, material: steel, body });
             sprockets[k] = body;
         }
-        // Rake bars: x across, y along the chain (upper face at y = 0), z normal (chain surface at 0).
-        let stl_bar = cfg.stl.as_ref().and_then(|s| s.rake_bar.as_ref().map(|p| (p, s.scale)));
-        let bar_mesh = match stl_bar {
-            Some((path, scale)) => TriMesh::from_stl(path, scale)?,
-            None => cuboid(Vec3::new(-cw, -c.bar_thickness_m, 0.0), Vec3::new(cw, 0.0, c.bar_height_m)),
+        // Rake bars: x across, y along the chain (upper face at y = 0), z normal (chain surface at 0);
+        // analytic cuboids, or the STL bar's mesh.
+        let stl_bar = match cfg.stl.as_ref().and_then(|s| s.rake_bar.as_ref().map(|p| (p, s.scale))) {
+            Some((path, scale)) => Some(Arc::new(TriMesh::from_stl(path, scale)?)),
+            None => None,
         };
-        // `[extensions.defective_rake_bar]`: that bar `height_loss_m` lower (its own cuboid; an STL bar
-        // scaled along its normal z by the ratio of the heights).
-        let defect = cfg.extensions.defective_rake_bar.as_ref().map(|d| {
-            let h = c.bar_height_m - d.height_loss_m;
-            let mesh = match stl_bar {
-                Some(_) => scaled_z(&bar_mesh, h / c.bar_height_m),
-                None => cuboid(Vec3::new(-cw, -c.bar_thickness_m, 0.0), Vec3::new(cw, 0.0, h)),
-            };
-            (d.bar_index, Arc::new(mesh))
-        });
-        let bar_mesh = Arc::new(bar_mesh);
+        let bar_shape = |height: Real| match &stl_bar {
+            // `[extensions.defective_rake_bar]`: a lower bar; an STL bar scaled along its normal z by the
+            // ratio of the heights.
+            Some(m) if height != c.bar_height_m => WallShape::Mesh(Arc::new(scaled_z(m, height / c.bar_height_m))),
+            Some(m) => WallShape::Mesh(m.clone()),
+            None => WallShape::cuboid(Vec3::new(-cw, -c.bar_thickness_m, 0.0), Vec3::new(cw, 0.0, height)),
+        };
+        let defect = cfg.extensions.defective_rake_bar.as_ref();
         let spacing = chain.length() / c.rake_bars as Real;
         let mut bars = Vec::new();
         for i in 0..c.rake_bars {
             let body = world.add_kinematic(KinematicBody::new(format!("rake bar {i}"), Motion::External));
-            let mesh = match &defect {
-                Some((k, m)) if *k == i => m.clone(),
-                _ => bar_mesh.clone(),
+            let height = match defect {
+                Some(d) if d.bar_index == i => c.bar_height_m - d.height_loss_m,
+                _ => c.bar_height_m,
             };
-            world.add_wall(Wall { name: format!("rake bar {i}"), shape: WallShape::Mesh(mesh), material: steel, body });
+            world.add_wall(Wall { name: format!("rake bar {i}"), shape: bar_shape(height), material: steel, body });
             bars.push(body);
         }
         let dev = Self {

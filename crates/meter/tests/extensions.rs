@@ -14,11 +14,18 @@ use canetwin_meter::extensions::{
 };
 use canetwin_meter::filling::{NoHooks, SeedFilling, build_device, chain_source};
 
-/// Highest z (m) of the mesh of the wall called `name`.
+/// Highest z (m) of the wall called `name` in its owner's frame: a mesh's top vertex, or the top face of
+/// an axis-aligned cuboid.
 fn mesh_top(world: &canetwin_dem::DemWorld, name: &str) -> Real {
     let w = world.walls().iter().find(|w| w.name == name).unwrap_or_else(|| panic!("no wall {name}"));
-    let WallShape::Mesh(m) = &w.shape else { panic!("{name} is not a mesh") };
-    m.vertices.iter().map(|v| v.z).fold(Real::NEG_INFINITY, Real::max)
+    match &w.shape {
+        WallShape::Mesh(m) => m.vertices.iter().map(|v| v.z).fold(Real::NEG_INFINITY, Real::max),
+        WallShape::Cuboid { centre, orientation, half_extents } => {
+            assert_eq!(orientation.angle(), 0.0, "{name}: a default rake bar is axis-aligned");
+            centre.z + half_extents.z
+        }
+        _ => panic!("{name} is neither a mesh nor a cuboid"),
+    }
 }
 
 #[test]

@@ -108,6 +108,21 @@ impl TriMesh {
         Self::new(vertices, tris).ok_or(MeshError::Empty(name))
     }
 
+    /// The closed axis-aligned box between the corners `lo` and `hi` (m) as 12 triangles. `None` when
+    /// the box is flat in two or more directions.
+    pub fn cuboid(lo: Vec3, hi: Vec3) -> Option<Self> {
+        let c = |i: usize| {
+            Vec3::new(
+                if i & 1 == 0 { lo.x } else { hi.x },
+                if i & 2 == 0 { lo.y } else { hi.y },
+                if i & 4 == 0 { lo.z } else { hi.z },
+            )
+        };
+        let quads = [[0, 1, 3, 2], [4, 6, 7, 5], [0, 4, 5, 1], [2, 3, 7, 6], [0, 2, 6, 4], [1, 5, 7, 3]];
+        let t = quads.iter().flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]]).collect();
+        Self::new((0..8).map(c).collect(), t)
+    }
+
     /// An axis-aligned rectangle in the plane z = `z` split into `nx` × `ny` cells of two triangles.
     pub fn grid_rectangle(min: [Real; 2], max: [Real; 2], z: Real, nx: usize, ny: usize) -> Self {
         let mut v = Vec::new();
@@ -290,30 +305,7 @@ mod tests {
     #[test]
     fn plane_rejection_keeps_every_contact() {
         let (hx, hy, hz) = (0.06, 0.0175, 0.005);
-        let v: Vec<Vec3> = (0..8)
-            .map(|k| {
-                Vec3::new(
-                    if k & 1 == 0 { -hx } else { hx },
-                    if k & 2 == 0 { -hy } else { hy },
-                    if k & 4 == 0 { -hz } else { hz },
-                )
-            })
-            .collect();
-        let t = vec![
-            [0, 2, 3],
-            [0, 3, 1],
-            [4, 5, 7],
-            [4, 7, 6],
-            [0, 1, 5],
-            [0, 5, 4],
-            [2, 6, 7],
-            [2, 7, 3],
-            [0, 4, 6],
-            [0, 6, 2],
-            [1, 3, 7],
-            [1, 7, 5],
-        ];
-        let m = TriMesh::new(v, t).unwrap();
+        let m = TriMesh::cuboid(Vec3::new(-hx, -hy, -hz), Vec3::new(hx, hy, hz)).unwrap();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
         let r = 0.0125;
         let (mut s, mut a, mut b) = (Vec::new(), Vec::new(), Vec::new());

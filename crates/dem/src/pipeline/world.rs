@@ -1239,6 +1239,10 @@ impl DemWorld {
 
     fn remove_outside(&mut self, obs: &mut dyn Observer) {
         if let Some(domain) = self.params.domain {
+            // Nearly every step nothing has left: say so without building every body's state.
+            if self.bodies.iter().all(|b| domain.contains(&b.x)) {
+                return;
+            }
             let removed = self.remove_bodies_where(|s| !domain.contains(&s.position));
             if !removed.is_empty() {
                 obs.bodies_removed(self.time, &removed);
