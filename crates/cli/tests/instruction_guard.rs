@@ -13,7 +13,8 @@
 //! skips, without it. The binary is the release build for x86-64-v3 (`.cargo/config.toml`: AVX2, which
 //! valgrind decodes; it cannot decode AVX-512, so never `target-cpu=native` here), which is what ships.
 //! Records: 1,051 / 1,102 / 1,586 before the batched contact law and the x86-64-v3 build; now 862 / 927
-//! / 1,225 (the device's with the mesh queries' plane rejection; 1,288 without it).
+//! / 1,066 (the device's with analytic cuboid rake bars and rectangle plates; 1,225 with them as meshes
+//! whose queries reject triangles by their plane, 1,288 without that).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -110,6 +111,6 @@ fn fill_instructions_per_sphere_step_stay_bounded() {
     assert_eq!(sb["billets_thrown"], 0, "the guard case changed: {sb}");
     // About 5,000 steps of 40 µs (20 % of the Rayleigh time) with 360 spheres.
     let steps = sb["steps"].as_u64().unwrap() - sa["steps"].as_u64().unwrap();
-    check("fill (chain running)", (b - a) as f64 / (steps as f64 * 360.0), 1225.0);
+    check("fill (chain running)", (b - a) as f64 / (steps as f64 * 360.0), 1066.0);
     let _ = std::fs::remove_dir_all(&dir);
 }
