@@ -61,7 +61,11 @@ pub enum WallShape {
 impl WallShape {
     /// The axis-aligned solid box between the corners `lo` and `hi` (m).
     pub fn cuboid(lo: Vec3, hi: Vec3) -> Self {
-        WallShape::Cuboid { centre: (lo + hi) * 0.5, orientation: Quat::identity(), half_extents: (hi - lo).abs() * 0.5 }
+        WallShape::Cuboid {
+            centre: (lo + hi) * 0.5,
+            orientation: Quat::identity(),
+            half_extents: (hi - lo).abs() * 0.5,
+        }
     }
 
     /// The double-sided rectangle with corner `corner` and perpendicular edges `e1`, `e2` (m): the
@@ -116,11 +120,27 @@ pub(crate) struct Pose {
 /// their own frame.
 #[derive(Clone, Copy, Debug)]
 pub(crate) enum Prepared<'a> {
-    Plane { point: Vec3, normal: Vec3 },
-    Cylinder { point: Vec3, axis: Vec3, radius: Real, inside: bool, extent: Option<[Real; 2]> },
+    Plane {
+        point: Vec3,
+        normal: Vec3,
+    },
+    Cylinder {
+        point: Vec3,
+        axis: Vec3,
+        radius: Real,
+        inside: bool,
+        extent: Option<[Real; 2]>,
+    },
     /// `rot`: world from box axes (columns are the box's axes in the world frame).
-    Cuboid { centre: Vec3, rot: Mat3, half: Vec3 },
-    Mesh { mesh: &'a TriMesh, pose: Pose },
+    Cuboid {
+        centre: Vec3,
+        rot: Mat3,
+        half: Vec3,
+    },
+    Mesh {
+        mesh: &'a TriMesh,
+        pose: Pose,
+    },
 }
 
 impl Wall {
