@@ -231,11 +231,7 @@ impl Prepared<'_> {
             }
             Prepared::Cuboid { centre, rot, half } => {
                 let local = rot.tr_mul(&(c - centre));
-                let q = Vec3::new(
-                    local.x.clamp(-half.x, half.x),
-                    local.y.clamp(-half.y, half.y),
-                    local.z.clamp(-half.z, half.z),
-                );
+                let q = local.zip_map(half, |x, h| x.clamp(-h, h));
                 let gap = local - q;
                 let d2 = gap.norm_squared();
                 let eps = 1e-12 * r;
@@ -248,13 +244,7 @@ impl Prepared<'_> {
                 } else {
                     // Inside or on the surface: out through the nearest face (lowest axis on a tie).
                     let depth = half - local.abs();
-                    let k = if depth.x <= depth.y && depth.x <= depth.z {
-                        0
-                    } else if depth.y <= depth.z {
-                        1
-                    } else {
-                        2
-                    };
+                    let k = depth.imin();
                     if depth[k] < r {
                         let sign = if local[k] >= 0.0 { 1.0 } else { -1.0 };
                         let mut p = local;
