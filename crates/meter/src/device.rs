@@ -25,11 +25,6 @@ pub enum DeviceError {
     Uncalibrated(#[from] crate::surrogate::Uncalibrated),
 }
 
-/// A closed axis-aligned box as a triangle mesh (m): [`TriMesh::cuboid`].
-pub fn cuboid(lo: Vec3, hi: Vec3) -> TriMesh {
-    TriMesh::cuboid(lo, hi).expect("a box has area")
-}
-
 /// `m` with every vertex's z (m) multiplied by `factor` (a bar made lower along its normal).
 pub fn scaled_z(m: &TriMesh, factor: Real) -> TriMesh {
     let v = m.vertices.iter().map(|p| Vec3::new(p.x, p.y, p.z * factor)).collect();
@@ -197,10 +192,11 @@ impl Device {
         }
         // Rake bars: x across, y along the chain (upper face at y = 0), z normal (chain surface at 0);
         // analytic cuboids, or the STL bar's mesh.
-        let stl_bar = match cfg.stl.as_ref().and_then(|s| s.rake_bar.as_ref().map(|p| (p, s.scale))) {
-            Some((path, scale)) => Some(Arc::new(TriMesh::from_stl(path, scale)?)),
-            None => None,
-        };
+        let stl_bar = cfg
+            .stl
+            .as_ref()
+            .and_then(|s| s.rake_bar.as_ref().map(|p| TriMesh::from_stl(p, s.scale).map(Arc::new)))
+            .transpose()?;
         let bar_shape = |height: Real| match &stl_bar {
             // `[extensions.defective_rake_bar]`: a lower bar; an STL bar scaled along its normal z by the
             // ratio of the heights.

@@ -53,7 +53,7 @@ fn the_defective_bar_is_lower_and_the_others_are_not() {
 
 /// An ASCII STL of an axis-aligned box (corners in the file's units).
 fn stl_cuboid(lo: [Real; 3], hi: [Real; 3]) -> String {
-    let m = canetwin_meter::device::cuboid(Vec3::from(lo), Vec3::from(hi));
+    let m = canetwin_dem::boundary::TriMesh::cuboid(Vec3::from(lo), Vec3::from(hi)).unwrap();
     let mut s = String::from("solid c\n");
     for t in &m.triangles {
         s.push_str("facet normal 0 0 0\n outer loop\n");
