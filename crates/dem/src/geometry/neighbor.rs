@@ -23,10 +23,26 @@ pub struct NeighborList {
     pub trans_start: Vec<u32>,
     /// Pair indices, grouped by their second sphere, ascending within a group.
     pub trans: Vec<u32>,
+    /// The inverse of `trans`: where each pair sits in the transposed order.
+    tpos: Transpose,
     /// Sphere positions at the last build (m).
     pub ref_pos: Vec<Vec3>,
     /// Number of builds so far.
     pub builds: u64,
+}
+
+/// Per pair, its position in the transposed order (`trans[tpos[k]] == k`): a permutation of
+/// `0..len`. Only [`NeighborList::assemble`] makes one (by a counting sort, which gives every pair its
+/// own position), so code that writes pair results at these positions from several threads may rely on
+/// no two pairs sharing one.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct Transpose(Vec<u32>);
+
+impl Transpose {
+    /// The positions, by pair.
+    pub(crate) fn positions(&self) -> &[u32] {
+        &self.0
+    }
 }
 
 /// Rows of the half-list for the spheres in `range`: (counts per row, partners).
@@ -168,11 +184,18 @@ impl NeighborList {
         }
         let mut fill = trans_start.clone();
         let mut trans = vec![0u32; cols.len()];
+        let mut tpos = vec![0u32; cols.len()];
         for (k, &j) in cols.iter().enumerate() {
             trans[fill[j as usize] as usize] = k as u32;
+            tpos[k] = fill[j as usize];
             fill[j as usize] += 1;
         }
-        Self { row_start, cols, rows, trans_start, trans, ref_pos: pos.to_vec(), builds }
+        Self { row_start, cols, rows, trans_start, trans, tpos: Transpose(tpos), ref_pos: pos.to_vec(), builds }
+    }
+
+    /// Each pair's position in the transposed order.
+    pub(crate) fn transpose(&self) -> &Transpose {
+        &self.tpos
     }
 
     /// Number of pairs.

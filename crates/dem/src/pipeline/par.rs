@@ -1,6 +1,7 @@
 //! Work partitioning. Results never depend on it: every element is computed by the same code in the
 //! same order whichever part it falls in, and reductions run sequentially in index order afterwards.
 
+use crate::geometry::neighbor::Transpose;
 use std::ops::Range;
 
 /// Splits `0..n` into at most `threads` contiguous parts of at least `grain` items each (one part
@@ -50,6 +51,52 @@ pub(crate) fn split_at_bounds<'a, T>(mut s: &'a mut [T], bounds: &[usize]) -> Ve
     out
 }
 
+/// One thread's writer of pair results into an array kept in the transposed order of the pair list
+/// (the order in which phase C sums the pairs where a sphere is second, so that it reads them
+/// contiguously): it owns a contiguous range of pairs (a range of rows) and writes each of its
+/// pairs' results at that pair's transposed position, which may lie anywhere in the array.
+pub(crate) struct TransposedWriter<'a, T> {
+    ptr: *mut T,
+    len: usize,
+    /// Transposed positions of this writer's pairs.
+    positions: &'a [u32],
+    _out: std::marker::PhantomData<&'a mut [T]>,
+}
+
+// SAFETY: a writer only writes (never reads) the array, at the positions of its own pairs; the
+// writers of one `split` own disjoint pair ranges, and a `Transpose` gives distinct pairs distinct
+// positions, so no element is written by two writers. The array stays mutably borrowed for `'a`, so
+// nothing else reads it meanwhile. `T: Send` because values move to another thread through it.
+#[allow(unsafe_code)]
+unsafe impl<T: Send> Send for TransposedWriter<'_, T> {}
+
+impl<'a, T: Copy> TransposedWriter<'a, T> {
+    /// Writers for the pair ranges between consecutive `bounds` (ascending, first 0, last the number of
+    /// pairs) over `out`, which has one element per pair, in the order of `tpos`.
+    pub(crate) fn split(out: &'a mut [T], tpos: &'a Transpose, bounds: &[usize]) -> Vec<Self> {
+        let positions = tpos.positions();
+        assert_eq!(out.len(), positions.len(), "one result per listed pair");
+        let ptr = out.as_mut_ptr();
+        let len = out.len();
+        bounds
+            .windows(2)
+            .map(|w| TransposedWriter { ptr, len, positions: &positions[w[0]..w[1]], _out: std::marker::PhantomData })
+            .collect()
+    }
+
+    /// Writes the result of this writer's pair `k` (counted from the start of its range).
+    #[inline(always)]
+    pub(crate) fn write(&mut self, k: usize, value: T) {
+        let p = self.positions[k] as usize;
+        assert!(p < self.len);
+        // SAFETY: `p` is in bounds (checked above) and is written by no other writer (see `Send`).
+        #[allow(unsafe_code)]
+        unsafe {
+            self.ptr.add(p).write(value)
+        };
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -67,5 +114,30 @@ mod tests {
         }
         let w = weighted_chunks(10, 1, 2, |i| if i <= 2 { i * 100 } else { 200 + i });
         assert_eq!(w, vec![0..2, 2..10]);
+    }
+
+    #[test]
+    fn transposed_writers_fill_each_position_once() {
+        use crate::geometry::neighbor::NeighborList;
+        use crate::math::Vec3;
+        // Rows 0: [1, 2], 1: [2, 3], 2: [3]; the transposed order groups the pairs by second sphere.
+        let pos = vec![Vec3::zeros(); 4];
+        let list = NeighborList::assemble(vec![(vec![2, 2, 1, 0], vec![1, 2, 2, 3, 3])], &pos, 1);
+        let mut out = vec![u32::MAX; list.len()];
+        let bounds = [0, 2, 5];
+        let writers = TransposedWriter::split(&mut out, list.transpose(), &bounds);
+        std::thread::scope(|s| {
+            for (w, range) in writers.into_iter().zip(bounds.windows(2)) {
+                let first = range[0];
+                s.spawn(move || {
+                    let mut w = w;
+                    for k in 0..range[1] - first {
+                        w.write(k, (first + k) as u32);
+                    }
+                });
+            }
+        });
+        // Read in the transposed order, the pair indices come back as `trans` lists them.
+        assert_eq!(out, list.trans);
     }
 }

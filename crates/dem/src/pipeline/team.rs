@@ -6,8 +6,9 @@
 //! on an epoch counter for a short while (≈ 0.5 ms) before yielding and then parking, so a phase
 //! starts within about a microsecond, and nothing burns CPU once the simulation stops stepping.
 //!
-//! The one piece of `unsafe` in the engine besides the call of the batched contact law's AVX2 copy
-//! (`contact::batch`, run only where the CPU has AVX2) is here: a job closure that borrows the caller's stack is
+//! One of the engine's three pieces of `unsafe` (the others: the call of the batched contact law's AVX2
+//! copy in `contact::batch`, run only where the CPU has AVX2, and the transposed scatter of pair
+//! results in `pipeline::par`) is here: a job closure that borrows the caller's stack is
 //! handed to the workers with its lifetime erased. This is sound because [`Team::run`] does not
 //! return — and so the borrow does not end — until every worker has finished the job and signalled
 //! so, and the job slot is cleared before returning (the same argument as `std::thread::scope`).

@@ -10,7 +10,7 @@
 //! identical for any number of threads.
 
 use super::observer::{ContactKind, ContactReport, Observer, StepView};
-use super::par::{chunks, split_at_bounds, weighted_chunks};
+use super::par::{TransposedWriter, chunks, split_at_bounds, weighted_chunks};
 use super::team::{Team, map_parts};
 use crate::boundary::{KinematicBody, KinematicId, Pose, Prepared, Wall, WallId};
 use crate::contact::batch::{PairBatch, PairSide};
@@ -179,13 +179,41 @@ struct SphereKin {
     body: u32,
 }
 
+/// A pair's share for its second sphere, kept in the transposed order of the list (phase C reads the
+/// shares of one sphere contiguously); zero for a pair not touching.
 #[derive(Clone, Copy, Debug, Default)]
-struct PairOut {
-    /// Force on the first sphere (N).
+struct JShare {
+    /// Force on the first sphere (N); the second gets its negative.
     f: Vec3,
     /// Torque on the second sphere's body (N·m); the first sphere's share is summed in phase B.
     tj: Vec3,
-    active: bool,
+}
+
+/// One thread's part of the pair results in phase B: the pairs' contact flags in list order and their
+/// second-sphere shares, written at their transposed positions.
+struct PairSink<'p> {
+    active: &'p mut [bool],
+    shares: TransposedWriter<'p, JShare>,
+}
+
+impl PairSink<'_> {
+    /// Records the touching pair `slot` (counted from the part's first pair).
+    #[inline(always)]
+    fn set(&mut self, slot: usize, f: Vec3, tj: Vec3) {
+        self.active[slot] = true;
+        self.shares.write(slot, JShare { f, tj });
+    }
+
+    /// Clears pair `slot` if it was touching; returns whether it was.
+    #[inline(always)]
+    fn clear(&mut self, slot: usize) -> bool {
+        let was = self.active[slot];
+        if was {
+            self.active[slot] = false;
+            self.shares.write(slot, JShare::default());
+        }
+        was
+    }
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -294,7 +322,10 @@ pub struct DemWorld {
     factories: Vec<ParticleFactory>,
     nlist: NeighborList,
     pair_hist: Vec<ContactHistory>,
-    pair_out: Vec<PairOut>,
+    /// Per listed pair: whether it touched in the last contact phase (or arrived with a history).
+    pair_active: Vec<bool>,
+    /// Per listed pair, in the transposed order: its share for the second sphere.
+    pair_shares: Vec<JShare>,
     /// Per sphere: force and torque (about its body's centre) from its own row of pairs and its walls.
     sphere_acc: Vec<(Vec3, Vec3)>,
     /// Per sphere: the cost of its contact work in the last step (listed pairs, contacts, walls), which
@@ -343,7 +374,8 @@ impl DemWorld {
             factories: Vec::new(),
             nlist: NeighborList::default(),
             pair_hist: Vec::new(),
-            pair_out: Vec::new(),
+            pair_active: Vec::new(),
+            pair_shares: Vec::new(),
             sphere_acc: Vec::new(),
             row_cost: Vec::new(),
             wall_contacts: WallStore::default(),
@@ -809,11 +841,8 @@ impl DemWorld {
     /// active (its contact just opened), so a pair that arrives with a history counts as active until
     /// it is evaluated.
     fn reset_pair_out(&mut self) {
-        self.pair_out = self
-            .pair_hist
-            .iter()
-            .map(|h| PairOut { active: *h != ContactHistory::default(), ..PairOut::default() })
-            .collect();
+        self.pair_active = self.pair_hist.iter().map(|h| *h != ContactHistory::default()).collect();
+        self.pair_shares = vec![JShare::default(); self.pair_hist.len()];
     }
 
     fn rebuild(&mut self) {
@@ -901,7 +930,11 @@ impl DemWorld {
         let ranges: Vec<std::ops::Range<usize>> = sb.windows(2).map(|w| w[0]..w[1]).collect();
         let row_bounds: Vec<usize> =
             std::iter::once(0).chain(ranges.iter().map(|r| self.nlist.row_start[r.end] as usize)).collect();
-        let out_parts = split_at_bounds(&mut self.pair_out, &row_bounds);
+        let out_parts: Vec<PairSink<'_>> = split_at_bounds(&mut self.pair_active, &row_bounds)
+            .into_iter()
+            .zip(TransposedWriter::split(&mut self.pair_shares, self.nlist.transpose(), &row_bounds))
+            .map(|(active, shares)| PairSink { active, shares })
+            .collect();
         let hist_parts = split_at_bounds(&mut self.pair_hist, &row_bounds);
         let kin = &self.kin;
         let xr = &self.xr;
@@ -917,31 +950,32 @@ impl DemWorld {
         let cand = &self.wall_cand;
         let type_a = matches!(opts.rolling, RollingModel::ConstantTorque);
         type Part<'p> = (
-            (((std::ops::Range<usize>, &'p mut [PairOut]), &'p mut [ContactHistory]), &'p mut [(Vec3, Vec3)]),
+            (((std::ops::Range<usize>, PairSink<'p>), &'p mut [ContactHistory]), &'p mut [(Vec3, Vec3)]),
             &'p mut [u32],
         );
-        let work = |((((range, out), hist), acc), cost): Part<'_>| {
+        let work = |((((range, mut out), hist), acc), cost): Part<'_>| {
             let base = nl.row_start[range.start] as usize;
             let mut pair_contacts = 0usize;
             // The touching pairs go through the batched law (`contact::batch`) in list order; each
             // batch's forces are scattered back and summed per row in that order, as one pair at a
             // time would.
             let mut batch = BATCH.take().unwrap_or_default();
-            let flush =
-                |batch: &mut PairBatch, out: &mut [PairOut], hist: &mut [ContactHistory], acc: &mut [(Vec3, Vec3)]| {
-                    batch.evaluate(&opts, dt, hist);
-                    for l in 0..batch.len() {
-                        let (row, slot) = (batch.row[l] as usize, batch.slot[l] as usize);
-                        let f = Vec3::new(batch.f[0][l], batch.f[1][l], batch.f[2][l]);
-                        let a = &mut acc[row];
-                        a.0 += f;
-                        a.1 += Vec3::new(batch.ti[0][l], batch.ti[1][l], batch.ti[2][l]);
-                        hist[slot].xi = batch.xi(l);
-                        out[slot] =
-                            PairOut { f, tj: Vec3::new(batch.tj[0][l], batch.tj[1][l], batch.tj[2][l]), active: true };
-                    }
-                    batch.clear();
-                };
+            let flush = |batch: &mut PairBatch,
+                         out: &mut PairSink<'_>,
+                         hist: &mut [ContactHistory],
+                         acc: &mut [(Vec3, Vec3)]| {
+                batch.evaluate(&opts, dt, hist);
+                for l in 0..batch.len() {
+                    let (row, slot) = (batch.row[l] as usize, batch.slot[l] as usize);
+                    let f = Vec3::new(batch.f[0][l], batch.f[1][l], batch.f[2][l]);
+                    let a = &mut acc[row];
+                    a.0 += f;
+                    a.1 += Vec3::new(batch.ti[0][l], batch.ti[1][l], batch.ti[2][l]);
+                    hist[slot].xi = batch.xi(l);
+                    out.set(slot, f, Vec3::new(batch.tj[0][l], batch.tj[1][l], batch.tj[2][l]));
+                }
+                batch.clear();
+            };
             for i in range.clone() {
                 let ki = &kin[i];
                 let row = i - range.start;
@@ -956,8 +990,7 @@ impl DemWorld {
                     let slot = k - base;
                     if dist2 >= rs * rs {
                         // Only a contact that just opened needs clearing.
-                        if out[slot].active {
-                            out[slot] = PairOut::default();
+                        if out.clear(slot) {
                             hist[slot] = ContactHistory::default();
                         }
                         continue;
@@ -977,11 +1010,11 @@ impl DemWorld {
                         mats.constants(ki.mat, kj.mat),
                     );
                     if batch.is_full() {
-                        flush(&mut batch, out, hist, acc);
+                        flush(&mut batch, &mut out, hist, acc);
                     }
                 }
             }
-            flush(&mut batch, out, hist, acc);
+            flush(&mut batch, &mut out, hist, acc);
             BATCH.set(Some(batch));
             // Walls, sphere by sphere.
             let mut start = Vec::with_capacity(range.len() + 1);
@@ -1098,7 +1131,7 @@ impl DemWorld {
         let bounds = self.body_partition(false);
         let parts = split_at_bounds(&mut self.bodies, &bounds);
         let nl = &self.nlist;
-        let out = &self.pair_out;
+        let shares = &self.pair_shares;
         let acc = &self.sphere_acc;
         let work = |bodies: &mut [Body]| {
             for b in bodies.iter_mut() {
@@ -1108,12 +1141,10 @@ impl DemWorld {
                     // Own row and walls (summed in phase B), then the pairs where s is second.
                     f += acc[s].0;
                     t += acc[s].1;
-                    for &k in &nl.trans[nl.trans_start[s] as usize..nl.trans_start[s + 1] as usize] {
-                        let o = &out[k as usize];
-                        if o.active {
-                            f -= o.f;
-                            t += o.tj;
-                        }
+                    // (A pair not touching has a zero share.)
+                    for o in &shares[nl.trans_start[s] as usize..nl.trans_start[s + 1] as usize] {
+                        f -= o.f;
+                        t += o.tj;
                     }
                 }
                 let force = f + g * b.mass;
@@ -1284,10 +1315,10 @@ impl DemWorld {
         let mut v = Vec::new();
         for i in 0..self.kin.len() {
             for k in self.nlist.row(i) {
-                let o = &self.pair_out[k];
-                if !o.active {
+                if !self.pair_active[k] {
                     continue;
                 }
+                let o = &self.pair_shares[self.nlist.transpose().positions()[k] as usize];
                 let (a, b) = (&self.kin[i], &self.kin[self.nlist.cols[k] as usize]);
                 let d = a.x - b.x;
                 let dist = d.norm();
