@@ -81,7 +81,11 @@ def run_seed(seed: int, rolling: str, measure: list[str], keep: Path | None) -> 
         for k, v in steps.items():
             cmd += ["-var", k, str(v)]
         cmd += ["-var", "rolling", rolling, "-var", "seed", str(INSERT_SEEDS[seed - 1])]
-        subprocess.run(cmd, cwd=tmp, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        done = subprocess.run(cmd, cwd=tmp, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        if done.returncode != 0:
+            log = tmp / "log.liggghts"
+            tail = log.read_text().splitlines()[-5:] if log.exists() else []
+            raise RuntimeError(f"LIGGGHTS failed (exit {done.returncode}) for seed {seed}; end of its log:\n" + "\n".join(tail))
         loop = [l for l in (tmp / "log.liggghts").read_text().splitlines() if l.startswith("Loop time")]
         wall = sum(float(l.split()[3]) for l in loop)
         res = subprocess.run(measure + [str(tmp / "final.dump")], check=True, capture_output=True, text=True)
@@ -120,7 +124,11 @@ def main() -> int:
     if a.keep:
         a.keep.mkdir(parents=True, exist_ok=True)
     for s in seeds:
-        print(json.dumps(run_seed(s, a.rolling, measure, a.keep)), flush=True)
+        try:
+            print(json.dumps(run_seed(s, a.rolling, measure, a.keep)), flush=True)
+        except (RuntimeError, subprocess.CalledProcessError) as e:
+            print(f"repose_peer: {e}", file=sys.stderr)
+            return 1
     return 0
 
 

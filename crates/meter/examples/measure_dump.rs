@@ -4,7 +4,7 @@
 //!
 //! FILE is a LAMMPS/LIGGGHTS `write_dump ... custom id type radius x y z ...` of three-sphere billets
 //! whose spheres have consecutive ids (as `fix insert/pack` of a multisphere template creates them).
-//! Prints the measurement as one JSON line.
+//! Prints the measurement as one JSON line (angles in degrees, lengths in metres).
 use canetwin_dem::math::Vec3;
 use canetwin_meter::config::Measure;
 use canetwin_meter::repose::measure_pile;
@@ -51,15 +51,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         return Err(format!("{path}: consecutive ids are not one billet (sphere spacing {worst_gap:.4} m)").into());
     }
     let p = measure_pile(&billets, (0.0, 0.0), &Measure::default())?;
-    println!(
-        "{{\"billets\":{},\"angle_deg\":{:.3},\"angle_sd_deg\":{:.3},\"angle_single_slice_deg\":{:.3},\"angle_height_radius_deg\":{:.3},\"pile_height_m\":{:.4},\"pile_radius_m\":{:.4}}}",
-        billets.len(),
-        p.angle_deg,
-        p.angle_sd_deg,
-        p.angle_single_slice_deg,
-        p.angle_height_radius_deg,
-        p.pile_height_m,
-        p.pile_radius_m
-    );
+    // The pile's numbers, without the profiles' points.
+    let json = serde_json::json!({
+        "billets": billets.len(),
+        "angle_deg": p.angle_deg,
+        "angle_sd_deg": p.angle_sd_deg,
+        "angle_single_slice_deg": p.angle_single_slice_deg,
+        "angle_height_radius_deg": p.angle_height_radius_deg,
+        "pile_height_m": p.pile_height_m,
+        "pile_radius_m": p.pile_radius_m,
+    });
+    println!("{json}");
     Ok(())
 }

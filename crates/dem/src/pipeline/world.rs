@@ -3,8 +3,9 @@
 //! Memory layout: bodies (clumps) are a compact `Vec` of plain structs; each body's spheres are
 //! contiguous in a sphere array that holds exactly what the contact kernel reads (position, velocity
 //! of the centre, body angular velocity, lever arm from the body's centre of mass, radius, body mass,
-//! material). Per-pair results and contact histories are parallel arrays aligned with the neighbour
-//! list. A step has three data-parallel phases — (A) integrate bodies and place their spheres,
+//! material). Contact histories and contact flags are parallel arrays aligned with the neighbour
+//! list; each pair's share for its second sphere sits at the pair's place in the list's transposed
+//! order, so that phase C reads a sphere's shares contiguously. A step has three data-parallel phases — (A) integrate bodies and place their spheres,
 //! (B) evaluate contacts row by row of the pair list plus wall contacts sphere by sphere,
 //! (C) sum forces per body in a fixed order and finish the integration — so results are bitwise
 //! identical for any number of threads.
@@ -830,7 +831,7 @@ impl DemWorld {
         let (list, hist) = self.nlist.renumber(&map, kin.len(), &self.pair_hist, flip);
         self.nlist = list;
         self.pair_hist = hist;
-        self.reset_pair_out();
+        self.reset_pair_results();
         self.bodies = bodies;
         self.kin = kin;
         self.offsets = offsets;
@@ -840,7 +841,7 @@ impl DemWorld {
     /// Fresh pair results for the current list. Phase B clears a pair's history only when it was
     /// active (its contact just opened), so a pair that arrives with a history counts as active until
     /// it is evaluated.
-    fn reset_pair_out(&mut self) {
+    fn reset_pair_results(&mut self) {
         self.pair_active = self.pair_hist.iter().map(|h| *h != ContactHistory::default()).collect();
         self.pair_shares = vec![JShare::default(); self.pair_hist.len()];
     }
@@ -860,7 +861,7 @@ impl DemWorld {
         let list = NeighborList::assemble(blocks, &pos, self.nlist.builds + 1);
         self.pair_hist = list.transfer(&self.nlist, &self.pair_hist);
         self.nlist = list;
-        self.reset_pair_out();
+        self.reset_pair_results();
         self.needs_rebuild = false;
         // Wall candidates: a wall farther than r + skin can only reach a sphere after the sphere or the
         // wall moved skin/2, which triggers a rebuild (walls of unbounded shape on moving bodies are
