@@ -4,8 +4,8 @@
 //!
 //! The list is in compressed-row form: row `i` holds the partners `j > i` in ascending order, so the
 //! contact history can be carried over from the previous list by a merge (no hashing), and a
-//! transposed index lists, for each sphere, the pairs in which it is the second member — the fixed
-//! order in which forces are summed, whatever the number of threads.
+//! transposed order groups, for each sphere, the pairs in which it is the second member (ascending
+//! within a group) — the fixed order in which forces are summed, whatever the number of threads.
 
 use crate::math::{Real, Vec3};
 use std::ops::Range;
@@ -19,11 +19,10 @@ pub struct NeighborList {
     pub cols: Vec<u32>,
     /// First sphere of each pair (redundant with `row_start`, kept for direct access).
     pub rows: Vec<u32>,
-    /// Transposed starts: the pairs where sphere `s` is second are `trans[trans_start[s]..]`.
+    /// Transposed starts: the pairs where sphere `s` is second occupy the places
+    /// `trans_start[s]..trans_start[s + 1]` of the transposed order.
     pub trans_start: Vec<u32>,
-    /// Pair indices, grouped by their second sphere, ascending within a group.
-    pub trans: Vec<u32>,
-    /// The inverse of `trans`: where each pair sits in the transposed order.
+    /// Each pair's place in the transposed order.
     tpos: Transpose,
     /// Sphere positions at the last build (m).
     pub ref_pos: Vec<Vec3>,
@@ -31,8 +30,8 @@ pub struct NeighborList {
     pub builds: u64,
 }
 
-/// Per pair, its position in the transposed order (`trans[tpos[k]] == k`): a permutation of
-/// `0..len`. Only [`NeighborList::assemble`] makes one (by a counting sort, which gives every pair its
+/// Per pair, its place in the transposed order (pairs grouped by their second sphere, ascending
+/// within a group): a permutation of `0..len`. Only [`NeighborList::assemble`] makes one (by a counting sort, which gives every pair its
 /// own position), so code that writes pair results at these positions from several threads may rely on
 /// no two pairs sharing one.
 #[derive(Clone, Debug, Default)]
@@ -183,14 +182,12 @@ impl NeighborList {
             trans_start[k] += trans_start[k - 1];
         }
         let mut fill = trans_start.clone();
-        let mut trans = vec![0u32; cols.len()];
         let mut tpos = vec![0u32; cols.len()];
         for (k, &j) in cols.iter().enumerate() {
-            trans[fill[j as usize] as usize] = k as u32;
             tpos[k] = fill[j as usize];
             fill[j as usize] += 1;
         }
-        Self { row_start, cols, rows, trans_start, trans, tpos: Transpose(tpos), ref_pos: pos.to_vec(), builds }
+        Self { row_start, cols, rows, trans_start, tpos: Transpose(tpos), ref_pos: pos.to_vec(), builds }
     }
 
     /// Each pair's position in the transposed order.
@@ -318,10 +315,16 @@ mod tests {
             let list = NeighborList::assemble(blocks, &pos, 1);
             let got: Vec<(u32, u32)> = (0..n).flat_map(|i| list.row(i).map(move |k| (i as u32, k))).map(|(i, k)| (i, list.cols[k])).collect();
             prop_assert_eq!(got, brute(&pos, &radius, &body, skin));
-            // The transposed index lists every pair once under its second sphere.
-            for s in 0..n {
-                for &k in &list.trans[list.trans_start[s] as usize..list.trans_start[s + 1] as usize] {
-                    prop_assert_eq!(list.cols[k as usize] as usize, s);
+            // The transposed order gives every pair its own place, within its second sphere's group,
+            // in ascending pair order there.
+            let places = list.transpose().positions();
+            let mut seen = vec![false; places.len()];
+            for (k, &p) in places.iter().enumerate() {
+                let s = list.cols[k] as usize;
+                prop_assert!(!std::mem::replace(&mut seen[p as usize], true));
+                prop_assert!(list.trans_start[s] <= p && p < list.trans_start[s + 1]);
+                if k > 0 && list.cols[k - 1] as usize == s {
+                    prop_assert!(places[k - 1] < p);
                 }
             }
         }

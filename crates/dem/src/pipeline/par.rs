@@ -120,11 +120,12 @@ mod tests {
     fn transposed_writers_fill_each_position_once() {
         use crate::geometry::neighbor::NeighborList;
         use crate::math::Vec3;
-        // Rows 0: [1, 2], 1: [2, 3], 2: [3]; the transposed order groups the pairs by second sphere.
+        // Rows 0: [2, 3], 1: [2], 2: [3] are pairs 0: (0, 2), 1: (0, 3), 2: (1, 2), 3: (2, 3); grouped by
+        // the second sphere, the transposed order is 0, 2 (sphere 2) then 1, 3 (sphere 3).
         let pos = vec![Vec3::zeros(); 4];
-        let list = NeighborList::assemble(vec![(vec![2, 2, 1, 0], vec![1, 2, 2, 3, 3])], &pos, 1);
+        let list = NeighborList::assemble(vec![(vec![2, 1, 1, 0], vec![2, 3, 2, 3])], &pos, 1);
         let mut out = vec![u32::MAX; list.len()];
-        let bounds = [0, 2, 5];
+        let bounds = [0, 2, 4];
         let writers = TransposedWriter::split(&mut out, list.transpose(), &bounds);
         std::thread::scope(|s| {
             for (w, range) in writers.into_iter().zip(bounds.windows(2)) {
@@ -137,7 +138,7 @@ mod tests {
                 });
             }
         });
-        // Read in the transposed order, the pair indices come back as `trans` lists them.
-        assert_eq!(out, list.trans);
+        // Each writer wrote its pairs' indices; read in the transposed order they come back grouped.
+        assert_eq!(out, vec![0, 2, 1, 3]);
     }
 }
