@@ -94,8 +94,9 @@ impl FedLatch {
 /// 112°)/15°, v = (rpm − 90)/30, f = billets in the box / 200 and the previous count c: `angle` a,
 /// `speed` v, `fill` f, `fill2` f², `fill3` f³, `angle_fill` a f, `speed_fill` v f, `angle2` a², `speed2`
 /// v², `prev` min(c, 4)/4, `prev0` [c = 0], `prev_hi` [c ≥ 3], `prev0_fill` [c = 0] f, and with the fed
-/// indicator F ([`FillInputs::fed`]) `fed` F, `fed_fill` F f, `fed_angle` F a, `fed_prev0` F [c = 0].
-pub const KNOWN_FEATURES: [&str; 17] = [
+/// indicator F ([`FillInputs::fed`]) `fed` F, `fed_fill` F f, `fed_angle` F a, `fed_prev0` F [c = 0], and
+/// `speed_prev0` v [c = 0], `angle_prev0` a [c = 0].
+pub const KNOWN_FEATURES: [&str; 19] = [
     "angle",
     "speed",
     "fill",
@@ -113,6 +114,8 @@ pub const KNOWN_FEATURES: [&str; 17] = [
     "fed_fill",
     "fed_angle",
     "fed_prev0",
+    "speed_prev0",
+    "angle_prev0",
 ];
 
 /// The features `canetwin calibrate` fits. Chosen on held-out DEM runs (112° and 117° at 75 and 90 rpm):
@@ -139,12 +142,18 @@ pub const CALIBRATED_FEATURES: [&str; 16] = [
 ];
 
 /// The features of the empty-bar hurdle ([`FillModel`]) that `canetwin calibrate` fits: whether the bed
-/// jammed at the last bar (by box level, and fed), the chain speed, and whether the box is fed. Chosen on
-/// held-out DEM runs among eight variants (draining: 112° and 117° at 75 and 90 rpm; fed to 90 billets:
-/// 112° and 117°): without the hurdle the model gives too many bars of one billet (the jams' empty bars
-/// pull the whole distribution down); without `speed` it misses the slower chain's multiples; without
-/// `fed` it empties too many bars of a fed box, which does not jam. The `fed*` ones only with fed runs.
-pub const CALIBRATED_ZERO_FEATURES: [&str; 5] = ["prev0", "prev0_fill", "fed_prev0", "speed", "fed"];
+/// jammed at the last bar (by box level, chain speed and angle, and fed), the chain speed, the chain angle,
+/// and whether the box is fed. Without the hurdle the model gives too many bars of one billet (the jams'
+/// empty bars pull the whole distribution down); without `speed` it misses the slower chain's multiples;
+/// without `fed` it empties too many bars of a fed box, which rarely jams. `speed_prev0` is the largest
+/// term: at 120 rpm an empty bar is a gap in the stream (the next bar is empty a third to a half of the
+/// time), at 60–90 rpm it is the bed bridged, which stays so (0.9–1.0). Chosen among eight variants by
+/// BIC on the 160 runs of the calibration design (`--repeats 8`) alone; the README's held-out table
+/// scores them all, and the one that scores best there is not this one. The shipped
+/// `config/surrogate.toml` predates them: it names its own five (`zero_features` in the file).
+/// The `fed*` ones only with fed runs.
+pub const CALIBRATED_ZERO_FEATURES: [&str; 8] =
+    ["prev0", "prev0_fill", "fed_prev0", "speed", "fed", "angle", "speed_prev0", "angle_prev0"];
 
 /// Reference values that centre and scale the inputs (so the coefficients are comparable).
 const ANGLE_C: f64 = 112.0;
@@ -177,6 +186,8 @@ fn feature(name: &str, x: &FillInputs, prev_default: f64) -> f64 {
         "fed_fill" => f64::from(x.fed) * f,
         "fed_angle" => f64::from(x.fed) * a,
         "fed_prev0" => f64::from(x.fed) * x.prev_count.map_or(0.2, |c| f64::from(c == 0)),
+        "speed_prev0" => v * x.prev_count.map_or(0.2, |c| f64::from(c == 0)),
+        "angle_prev0" => a * x.prev_count.map_or(0.2, |c| f64::from(c == 0)),
         _ => 0.0,
     }
 }
@@ -1207,17 +1218,23 @@ mod tests {
         }
     }
 
-    /// `runs` draining runs of 100 bars at random design angles, drawn from `m` with `seed`.
+    /// `runs` draining runs of 100 bars at random design angles, drawn from `m` with `seed`, at 90 rpm.
     fn draw_runs(m: &FillModel, runs: usize, seed: u64) -> Vec<(FillInputs, u32)> {
+        draw_runs_at(m, runs, seed, &[90.0])
+    }
+
+    /// [`draw_runs`] with each run's chain speed drawn from `rpms`.
+    fn draw_runs_at(m: &FillModel, runs: usize, seed: u64, rpms: &[f64]) -> Vec<(FillInputs, u32)> {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let mut data = Vec::new();
         for _ in 0..runs {
             let angle = [97.0, 107.0, 117.0, 127.0][rng.random_range(0..4)];
+            let rpm = rpms[rng.random_range(0..rpms.len())];
             let mut prev = None;
             for k in 0..100 {
                 let x = FillInputs {
                     angle_deg: angle,
-                    rpm: 90.0,
+                    rpm,
                     box_remaining: 200.0 - 2.0 * k as f64,
                     prev_count: prev,
                     fed: false,
@@ -1244,6 +1261,22 @@ mod tests {
         }
         let (plain, _) = FillModel::fit(&["angle", "fill", "prev"], &data).unwrap();
         assert!(fit.log_likelihood(&data) > plain.log_likelihood(&data) + 5.0, "the hurdle explains the data better");
+    }
+
+    /// The DEM's empty bars persist at a slow chain (a bridged bed) and not at a fast one (a gap in the
+    /// stream): data drawn with a speed-dependent persistence (`speed_prev0`) give its coefficient back,
+    /// and a fit without the term is clearly worse.
+    #[test]
+    fn the_hurdle_fit_recovers_a_speed_dependent_persistence() {
+        let mut m = truth();
+        m.zero_features = vec!["prev0".into(), "speed_prev0".into()];
+        m.zero_beta = vec![-2.0, 2.0];
+        let data = draw_runs_at(&m, 60, 5, &[60.0, 90.0, 120.0]);
+        let f = ["angle", "fill", "prev"];
+        let (fit, _) = FillModel::fit_with_hurdle(&f, &["prev0", "speed_prev0"], &data).unwrap();
+        assert!((fit.zero_beta[0] + 2.0).abs() < 0.4 && (fit.zero_beta[1] - 2.0).abs() < 0.4, "{:?}", fit.zero_beta);
+        let (without, _) = FillModel::fit_with_hurdle(&f, &["prev0"], &data).unwrap();
+        assert!(fit.log_likelihood(&data) > without.log_likelihood(&data) + 10.0, "the speed term explains the data");
     }
 
     /// Data drawn from a known model: the fit recovers its parameters within their sampling error.
