@@ -86,6 +86,12 @@ pub struct Args {
     /// Seeds per extension and angle.
     #[arg(long = "extension-seeds", default_value_t = 2)]
     extension_seeds: u32,
+    /// Box of the extension runs: a feed tops it up to this many billets for `--fed-end-time` (a fed box
+    /// rarely jams, so a jam's empty bars do not pass for the extension's effect); `none`: draining boxes,
+    /// each run until the counting window closes (the design before this option).
+    #[arg(long = "extension-feed-level", default_value = "80", value_parser = feed_level)]
+    // Fully qualified so that clap takes the parser's `Option` as the value, not as an optional flag.
+    extension_feed_level: std::option::Option<u32>,
 }
 
 /// `--feed-levels` values: a level of at least 1 billet, or `none`.
@@ -187,15 +193,22 @@ fn rpm_of(cfg: &SeedFillingConfig, speed_mps: f64) -> f64 {
 /// Runs the verb.
 pub fn run(a: Args) -> Result<()> {
     let base = load_config(a.config.as_deref(), None, a.billets, Some(a.seed), a.end_time)?;
+    if !(a.fed_end_time.is_finite() && a.fed_end_time > base.config.chain.start_s) {
+        bail!("--fed-end-time: {} s is not after the chain's start ({} s)", a.fed_end_time, base.config.chain.start_s);
+    }
     if a.extensions {
         let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
         return crate::calibrate_ext::calibrate_extensions(
             &base,
             &a.out,
             &a.runs_dir.join("extensions"),
-            &a.extension_angles,
-            a.extension_seeds,
-            a.seed,
+            &crate::calibrate_ext::ExtensionDesign {
+                angles: &a.extension_angles,
+                seeds: a.extension_seeds,
+                seed0: a.seed,
+                feed_level: a.extension_feed_level,
+                fed_end_s: a.fed_end_time,
+            },
             a.jobs.unwrap_or(cores).max(1),
             a.quiet,
         );
@@ -232,9 +245,6 @@ fn calibrate(a: &Args, base: &canetwin_meter::config::Loaded<SeedFillingConfig>)
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let jobs = a.jobs.unwrap_or(cores).max(1);
     let threads = (cores / jobs).max(1);
-    if !(a.fed_end_time.is_finite() && a.fed_end_time > base.config.chain.start_s) {
-        bail!("--fed-end-time: {} s is not after the chain's start ({} s)", a.fed_end_time, base.config.chain.start_s);
-    }
     if !(a.feed_rpm.is_finite() && a.feed_rpm > 0.0 && a.feed_rpm <= 300.0) {
         bail!("--feed-rpm: {} is outside (0, 300]", a.feed_rpm);
     }

@@ -11,7 +11,8 @@ use canetwin_meter::extensions::{
     BilletShape, BoxVibration, ChainVibration, DefectiveRakeBar, Extensions, MaterialParameters,
 };
 use canetwin_meter::surrogate::{
-    Baseline, DefectEffect, ExtensionEffects, FillInputs, MaterialEffect, ShapeEffect, SurrogateFile, VibrationEffect,
+    Baseline, DefectEffect, ExtensionEffects, FedLatch, FillInputs, MaterialEffect, ShapeEffect, SurrogateFile,
+    VibrationEffect,
 };
 use std::path::Path;
 
@@ -152,18 +153,33 @@ fn log_lik(file: &SurrogateFile, effects: &ExtensionEffects, base: &Baseline, da
         .sum()
 }
 
+/// Where and how the extension runs are made.
+pub struct ExtensionDesign<'a> {
+    /// Chain angles (degrees).
+    pub angles: &'a [f64],
+    /// Seeds per extension and angle, from `seed0`.
+    pub seeds: u32,
+    /// First seed.
+    pub seed0: u64,
+    /// `Some(level)`: a feed tops the box up to `level` billets for `fed_end_s` of simulated time (a fed
+    /// box rarely jams, so a jam's empty bars do not stand in for the extension's effect); `None`: draining
+    /// runs until the counting window closes.
+    pub feed_level: Option<u32>,
+    /// Simulated time of a fed run (s).
+    pub fed_end_s: f64,
+}
+
 /// Runs the extension design and writes the surrogate file `out` (which must hold a calibrated base model)
 /// with its `[extensions.*]` effects.
 pub fn calibrate_extensions(
     base: &Loaded<SeedFillingConfig>,
     out: &Path,
     runs_dir: &Path,
-    angles: &[f64],
-    seeds: u32,
-    seed0: u64,
+    d: &ExtensionDesign,
     jobs: usize,
     quiet: bool,
 ) -> Result<()> {
+    let (angles, seeds, seed0) = (d.angles, d.seeds, d.seed0);
     let text = std::fs::read_to_string(out)
         .with_context(|| format!("cannot read {} (calibrate the base model first)", out.display()))?;
     let mut file = SurrogateFile::parse(&out.display().to_string(), &text).map_err(anyhow::Error::msg)?;
@@ -183,9 +199,15 @@ pub fn calibrate_extensions(
     let pb = progress::bar(work.len() as u64, quiet, "calibrate extensions", "runs");
     let t0 = std::time::Instant::now();
     let results = crate::pool::run_parallel(work.clone(), jobs, &pb, |(mech, label, ext, angle, seed)| {
-        let mut l = crate::calibrate::design_run(base, angle, rpm, seed);
+        let (mut l, dir) = match d.feed_level {
+            None => (crate::calibrate::design_run(base, angle, rpm, seed), format!("{label}_{angle}deg_s{seed}")),
+            Some(v) => (
+                crate::calibrate::fed_design_run(base, angle, rpm, seed, v, d.fed_end_s),
+                format!("{label}_{angle}deg_feed{v}_s{seed}"),
+            ),
+        };
         l.config.extensions = ext.clone();
-        let dir = runs_dir.join(format!("{label}_{angle}deg_s{seed}"));
+        let dir = runs_dir.join(dir);
         let marker = dir.join("extension.toml");
         let reusable = std::fs::read_to_string(&marker).is_ok_and(|t| t == ext.to_toml());
         let rows: Vec<(u32, u32, u32)> = match canetwin_trial::Trial::read(&dir) {
@@ -203,10 +225,12 @@ pub fn calibrate_extensions(
             }
         };
         let mut prev = None;
+        let mut fed = FedLatch::of(&l.config.feed);
         let obs: Vec<Obs> = rows
             .into_iter()
             .map(|(count, n, bar)| {
-                let x = FillInputs { angle_deg: angle, rpm, box_remaining: n as f64, prev_count: prev, fed: false };
+                let n = f64::from(n);
+                let x = FillInputs { angle_deg: angle, rpm, box_remaining: n, prev_count: prev, fed: fed.update(n) };
                 prev = Some(count);
                 (x, count, bar, ext.clone())
             })
@@ -302,9 +326,10 @@ pub fn calibrate_extensions(
     eff.material_parameters = fitted.material_parameters;
     file.extensions = eff;
     let head: String = text.lines().take_while(|l| l.starts_with('#')).map(|l| format!("{l}\n")).collect();
+    let boxes = d.feed_level.map_or("draining boxes".to_string(), |v| format!("the box fed to {v} billets"));
     let note = format!(
-        "# Extension effects from {} DEM runs with the extensions on ({} angles × {} seeds, 90 rpm; runs found in\n\
-         # the runs folder reused), {:.0} s.\n",
+        "# Extension effects from {} DEM runs with the extensions on ({} angles × {} seeds, 90 rpm, {boxes}; runs\n\
+         # found in the runs folder reused), {:.0} s.\n",
         work.len(),
         angles.len(),
         seeds,

@@ -247,6 +247,40 @@ fn calibrate_writes_a_surrogate_the_twin_can_use() {
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--rpm"));
 }
 
+/// `calibrate --extensions` on a small fed design: one run per extension variant with the box fed, each
+/// named for its feed level, and every fill-related effect written into the file, whose header says how.
+#[test]
+fn extension_calibration_runs_fed_boxes() {
+    let out = tmp("calibrate-ext");
+    let file = out.join("s.toml");
+    std::fs::copy(root().join("config/surrogate.toml"), &file).unwrap();
+    let o = bin()
+        .args(["calibrate", "--extensions", "--extension-angles", "117", "--extension-seeds", "1"])
+        .args(["--extension-feed-level", "30", "--billets", "40", "--fed-end-time", "7", "--quiet"])
+        .arg("--out")
+        .arg(&file)
+        .arg("--runs-dir")
+        .arg(out.join("runs"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let runs: Vec<String> = std::fs::read_dir(out.join("runs/extensions"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(runs.len(), 10, "{runs:?}");
+    assert!(runs.iter().all(|r| r.contains("_117deg_feed30_s1000")), "{runs:?}");
+    let text = std::fs::read_to_string(&file).unwrap();
+    assert!(text.contains("the box fed to 30 billets"), "{}", &text[..600]);
+    let f = canetwin_meter::surrogate::SurrogateFile::parse("s.toml", &text).unwrap();
+    let e = &f.extensions;
+    assert!(e.chain_vibration.is_some() && e.box_vibration.is_some() && e.defective_rake_bar.is_some());
+    assert!(e.billet_shape.is_some() && e.material_parameters.is_some());
+    let o =
+        bin().args(["calibrate", "--extensions", "--extension-feed-level", "0", "--out"]).arg(&file).output().unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("feed level"));
+}
+
 /// The twin (surrogate, thousands of bars) and the monitor as two real processes on a unique instance:
 /// every bar with 0 billets in the twin's fills.csv is flagged `miss` exactly once, nothing else is a
 /// miss, nothing is lost, and the summary's counts match the trial.
