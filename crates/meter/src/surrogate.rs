@@ -149,9 +149,7 @@ pub const CALIBRATED_FEATURES: [&str; 16] = [
 /// term: at 120 rpm an empty bar is a gap in the stream (the next bar is empty a third to a half of the
 /// time), at 60–90 rpm it is the bed bridged, which stays so (0.9–1.0). Chosen among eight variants by
 /// BIC on the 160 runs of the calibration design (`--repeats 8`) alone; the README's held-out table
-/// scores them all, and the one that scores best there is not this one. The shipped
-/// `config/surrogate.toml` predates them: it names its own five (`zero_features` in the file).
-/// The `fed*` ones only with fed runs.
+/// scores them all, and the one that scores best there is not this one. The `fed*` ones only with fed runs.
 pub const CALIBRATED_ZERO_FEATURES: [&str; 8] =
     ["prev0", "prev0_fill", "fed_prev0", "speed", "fed", "angle", "speed_prev0", "angle_prev0"];
 
@@ -166,6 +164,9 @@ fn feature(name: &str, x: &FillInputs, prev_default: f64) -> f64 {
     let a = (x.angle_deg - ANGLE_C) / ANGLE_S;
     let v = (x.rpm - RPM_C) / RPM_S;
     let f = x.box_remaining / FILL_S;
+    // The first bar of a run has no predecessor: the indicators take the calibration's shares (fixed
+    // typical values; the first bar is one of ~100).
+    let p0 = x.prev_count.map_or(0.2, |c| f64::from(c == 0));
     match name {
         "angle" => a,
         "speed" => v,
@@ -177,17 +178,15 @@ fn feature(name: &str, x: &FillInputs, prev_default: f64) -> f64 {
         "fill3" => f * f * f,
         "speed2" => v * v,
         "prev" => x.prev_count.map_or(prev_default, |c| c.min(4) as f64 / 4.0),
-        // The first bar of a run has no predecessor: the indicators take the calibration's shares (fixed
-        // typical values; the first bar is one of ~100).
-        "prev0" => x.prev_count.map_or(0.2, |c| f64::from(c == 0)),
+        "prev0" => p0,
         "prev_hi" => x.prev_count.map_or(0.3, |c| f64::from(c >= 3)),
-        "prev0_fill" => x.prev_count.map_or(0.2, |c| f64::from(c == 0)) * f,
+        "prev0_fill" => p0 * f,
         "fed" => f64::from(x.fed),
         "fed_fill" => f64::from(x.fed) * f,
         "fed_angle" => f64::from(x.fed) * a,
-        "fed_prev0" => f64::from(x.fed) * x.prev_count.map_or(0.2, |c| f64::from(c == 0)),
-        "speed_prev0" => v * x.prev_count.map_or(0.2, |c| f64::from(c == 0)),
-        "angle_prev0" => a * x.prev_count.map_or(0.2, |c| f64::from(c == 0)),
+        "fed_prev0" => f64::from(x.fed) * p0,
+        "speed_prev0" => v * p0,
+        "angle_prev0" => a * p0,
         _ => 0.0,
     }
 }
