@@ -77,7 +77,7 @@ pub struct BusSink {
     fill_notifier: Notifier<ipc::Service>,
     fill_listener: Listener<ipc::Service>,
     fill_service: PubSub<FillEvent>,
-    _drive_service: PubSub<DriveSample>,
+    drive_service: PubSub<DriveSample>,
     _fill_event: EventService,
     _node: Node<ipc::Service>,
 }
@@ -117,7 +117,7 @@ impl BusSink {
             fill_notifier,
             fill_listener,
             fill_service,
-            _drive_service: drive_service,
+            drive_service,
             _fill_event: fill_event,
             _node: node,
         })
@@ -136,6 +136,18 @@ impl BusSink {
     /// Subscribers of the fill stream now.
     pub fn fill_subscribers(&self) -> usize {
         self.fill_service.dynamic_config().number_of_subscribers()
+    }
+
+    /// Subscribers of the drive stream now.
+    pub fn drive_subscribers(&self) -> usize {
+        self.drive_service.dynamic_config().number_of_subscribers()
+    }
+
+    /// Whether both streams have a subscriber. A monitor subscribes to them one after the other; a twin
+    /// that starts when only the fill stream has one can publish more drive samples than the drive
+    /// stream's history holds before the second subscriber exists, and the monitor then reports them lost.
+    pub fn subscribed(&self) -> bool {
+        self.fill_subscribers() > 0 && self.drive_subscribers() > 0
     }
 
     /// Messages that could not be sent so far.

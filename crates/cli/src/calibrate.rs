@@ -5,6 +5,7 @@ use crate::fill::{load_config, run_into, sha256_hex};
 use crate::output::{ensure_dir, write_atomic, write_json};
 use crate::progress;
 use anyhow::{Context, Result, bail};
+use canetwin_meter::bar_phase::{BarPhaseLoad, PhasePoint, PhaseSample};
 use canetwin_meter::config::SeedFillingConfig;
 use canetwin_meter::stats::{chi_square_sf, cluster_ratio_se, rao_scott_factor, sample_sd};
 use canetwin_meter::surrogate::{
@@ -105,12 +106,42 @@ fn feed_level(s: &str) -> std::result::Result<Option<u32>, String> {
     }
 }
 
-/// A run's bars with their inputs, and its load samples (billets in the box, mean bar force (N)).
-type RunData = (Vec<(FillInputs, u32)>, Vec<(f64, f64)>);
+/// A run's bars with their inputs, its load samples (billets in the box, mean bar force (N)) and its load
+/// by chain phase.
+type RunData = (Vec<(FillInputs, u32)>, Vec<(f64, f64)>, Vec<PhaseSample>);
 
 /// The bars' load samples of a calibration run (billets in the box, mean force (N) over 0.1 s, while the
 /// chain runs), written beside its trial folder so that the run can be reused.
 const BAR_FORCE_CSV: &str = "bar_force.csv";
+
+/// The bars' load by chain phase of a calibration run ([`PhaseSample`]s: bin along the chain, billets in the
+/// box, mean force (N)), written beside its trial folder as [`BAR_FORCE_CSV`] is.
+const BAR_PHASE_CSV: &str = "bar_phase.csv";
+
+/// Fewest billets in the box for a phase sample to enter the periodic load's fit: a nearly empty box has
+/// no bed for the bars to enter.
+const PHASE_MIN_BOX: u32 = 20;
+
+/// The samples of a [`BAR_PHASE_CSV`] text, `path` naming it in errors.
+fn parse_phase_csv(path: &Path, text: &str) -> Result<Vec<PhaseSample>> {
+    let mut lines = text.lines();
+    if lines.next().map(str::trim) != Some("bin,box_remaining,bar_force_n") {
+        bail!("{}:1: the header is not `bin,box_remaining,bar_force_n`", path.display());
+    }
+    let mut out = Vec::new();
+    for (k, line) in lines.enumerate() {
+        let mut it = line.split(',');
+        let bad = || anyhow::anyhow!("{}:{}: not `bin,box_remaining,bar_force_n`", path.display(), k + 2);
+        let bin = it.next().and_then(|x| x.trim().parse::<i64>().ok()).ok_or_else(bad)?;
+        let box_remaining = it.next().and_then(|x| x.trim().parse::<u32>().ok()).ok_or_else(bad)?;
+        let force_n = it.next().and_then(|x| x.trim().parse::<f64>().ok()).filter(|f| f.is_finite()).ok_or_else(bad)?;
+        if it.next().is_some() || out.last().is_some_and(|p: &PhaseSample| p.bin >= bin) {
+            return Err(bad());
+        }
+        out.push(PhaseSample { bin, box_remaining, force_n });
+    }
+    Ok(out)
+}
 
 /// A finished calibration run in `dir` for this design point (its trial reads back, same angle, chain
 /// speed and seed): its bars and load samples, so that an interrupted or extended calibration does not
@@ -134,7 +165,12 @@ fn reuse(dir: &Path, angle: f64, rpm: f64, seed: u64, cfg: &SeedFillingConfig) -
             }
         }
     }
-    Ok(Some((data, force)))
+    let phase_path = dir.join(BAR_PHASE_CSV);
+    let phase = match std::fs::read_to_string(&phase_path) {
+        Ok(text) => parse_phase_csv(&phase_path, &text)?,
+        Err(_) => Vec::new(),
+    };
+    Ok(Some((data, force, phase)))
 }
 
 /// One bar of a run, with what the model conditions on (`fed`: the run's feed).
@@ -183,6 +219,79 @@ pub fn fed_design_run(
     c.feed.rate_per_s = c.feed.rate_per_s.max(15.0);
     c.simulation.end_time_s = end_s;
     l
+}
+
+/// One calibration run's result: (angle (degrees), rpm, seed, feed level), its bars, its 0.1-s load
+/// samples, whether it was reused, its load by chain phase.
+type RunResult = ((f64, f64, u64, Option<u32>), Vec<(FillInputs, u32)>, Vec<(f64, f64)>, bool, Vec<PhaseSample>);
+
+/// Refits the load's fluctuation, pooled and at each angle, to the runs that recorded their load by chain
+/// phase, about the mean load times its periodic part: the 0.1-s means alone cannot tell the bars'
+/// passing (4.1 Hz at 90 rpm, which decorrelates within a window or two) from white noise, so a
+/// fluctuation fitted to them counts the periodic part twice once the model has it. The phase samples'
+/// residuals are averaged over the bins nearest [`SERIES_EVERY_S`] at each run's speed (within a few per
+/// cent of it) for the slow part, fitted as before; the white part is the median over the runs of
+/// [`white_intensity`](canetwin_meter::bar_phase::white_intensity), the spectrum's floor between the
+/// bars' lines. Angles without such runs keep the fit from the 0.1-s means.
+///
+/// [`SERIES_EVERY_S`]: canetwin_meter::filling::SERIES_EVERY_S
+fn refit_fluctuation(
+    bar_force: &mut BarForceModel,
+    results: &[RunResult],
+    angles: &[f64],
+    base: &canetwin_meter::config::Loaded<SeedFillingConfig>,
+) {
+    let window = canetwin_meter::filling::SERIES_EVERY_S;
+    let c = &base.config.chain;
+    let spacing = c.pitch_m * c.links as f64 / c.rake_bars as f64;
+    // (angle, residual windows, white intensities of the runs)
+    let mut by_angle: Vec<(f64, Vec<Vec<f64>>, Vec<f64>)> =
+        angles.iter().map(|&a| (a, Vec::new(), Vec::new())).collect();
+    for r in results.iter().filter(|r| !r.4.is_empty()) {
+        let ((angle, rpm, _, level), _, _, _, samples) = r;
+        let Some(profile) = bar_force.phase_at(*angle, *rpm) else { continue };
+        let speed = rpm / 60.0 * c.sprocket_teeth as f64 * c.pitch_m;
+        let bin_s = spacing / canetwin_meter::bar_phase::PHASE_BINS as f64 / speed;
+        let bins = ((window / bin_s).round() as usize).max(1);
+        let owned = bar_force.clone();
+        let model = &owned;
+        let mean_of = || {
+            let mut latch = level.map_or(FedLatch::OFF, |v| FedLatch::level(v as f64));
+            move |p: &PhaseSample| {
+                let n = f64::from(p.box_remaining);
+                let fed = latch.update(n);
+                if p.box_remaining > 0 { model.force_fed_n(n, *angle, fed) } else { 0.0 }
+            }
+        };
+        let series = canetwin_meter::bar_phase::residual_windows(samples, &profile, mean_of(), bins);
+        let white = canetwin_meter::bar_phase::white_intensity(samples, &profile, mean_of(), bin_s);
+        if let Some(slot) = by_angle.iter_mut().find(|x| x.0 == *angle) {
+            slot.1.extend(series);
+            slot.2.extend(white);
+        }
+    }
+    let all: Vec<Vec<f64>> = by_angle.iter().flat_map(|x| x.1.iter().cloned()).collect();
+    if all.is_empty() {
+        return;
+    }
+    // The white part from the bins (the median over runs: a jammed run's is far off), the slow part
+    // from the windows.
+    let with_white = |mut f: LoadFluctuation, q: &[f64]| {
+        if !q.is_empty() {
+            f.white_n2_s = canetwin_meter::stats::median(q);
+        }
+        f
+    };
+    let all_q: Vec<f64> = by_angle.iter().flat_map(|x| x.2.iter().copied()).collect();
+    bar_force.fluctuation = with_white(LoadFluctuation::fit(&all, window), &all_q);
+    for (angle, series, q) in by_angle.into_iter().filter(|x| !x.1.is_empty()) {
+        let fluctuation = with_white(LoadFluctuation::fit(&series, window), &q);
+        match bar_force.fluctuation_by_angle.iter_mut().find(|f| f.angle_deg == angle) {
+            Some(f) => f.fluctuation = fluctuation,
+            None => bar_force.fluctuation_by_angle.push(AngleFluctuation { angle_deg: angle, fluctuation }),
+        }
+    }
+    bar_force.fluctuation_by_angle.sort_by(|a, b| a.angle_deg.total_cmp(&b.angle_deg));
 }
 
 /// Drive-wheel rpm of a chain speed (m/s).
@@ -277,7 +386,7 @@ fn calibrate(a: &Args, base: &canetwin_meter::config::Loaded<SeedFillingConfig>)
             ),
         };
         if let Some(reused) = reuse(&dir, angle, rpm, seed, &l.config)? {
-            return Ok(Some(((angle, rpm, seed, level), reused.0, reused.1, true)));
+            return Ok(Some(((angle, rpm, seed, level), reused.0, reused.1, true, reused.2)));
         }
         let r = run_into(&l, &dir, Some(threads), None, None, true).map_err(|e| {
             let fed = level.map_or(String::new(), |v| format!(", fed to {v}"));
@@ -299,9 +408,15 @@ fn calibrate(a: &Args, base: &canetwin_meter::config::Loaded<SeedFillingConfig>)
             csv.push_str(&format!("{n},{f}\n"));
         }
         write_atomic(&dir.join(BAR_FORCE_CSV), csv.as_bytes())?;
+        let phase = r.outcome.bar_phase_samples.clone();
+        let mut csv = String::from("bin,box_remaining,bar_force_n\n");
+        for p in &phase {
+            csv.push_str(&format!("{},{},{}\n", p.bin, p.box_remaining, p.force_n));
+        }
+        write_atomic(&dir.join(BAR_PHASE_CSV), csv.as_bytes())?;
         let fed = FedLatch::of(&l.config.feed);
         let data = run_data(angle, rpm, fed, r.outcome.events.iter().map(|e| (e.count, e.box_remaining)));
-        Ok(Some(((angle, rpm, seed, level), data, force, false)))
+        Ok(Some(((angle, rpm, seed, level), data, force, false, phase)))
     })?;
     pb.finish_and_clear();
     if progress::interrupted() {
@@ -366,12 +481,33 @@ fn calibrate(a: &Args, base: &canetwin_meter::config::Loaded<SeedFillingConfig>)
     angles.sort_by(f64::total_cmp);
     angles.dedup();
     if angles.len() > 1 {
-        for angle in angles {
+        for &angle in &angles {
             let at: Vec<Vec<f64>> =
                 results.iter().zip(&residuals).filter(|(r, _)| r.0.0 == angle).map(|(_, v)| v.clone()).collect();
             let fluctuation = LoadFluctuation::fit(&at, window);
             bar_force.fluctuation_by_angle.push(AngleFluctuation { angle_deg: angle, fluctuation });
         }
+    }
+    // The load's periodic part at each angle and speed (draining and fed runs together), from the runs
+    // that recorded it (runs older than it have none), while the box holds at least PHASE_MIN_BOX
+    // billets.
+    let mut speeds: Vec<f64> = results.iter().map(|r| r.0.1).collect();
+    speeds.sort_by(f64::total_cmp);
+    speeds.dedup();
+    for &rpm in &speeds {
+        for &angle in &angles {
+            let runs: Vec<Vec<PhaseSample>> = results
+                .iter()
+                .filter(|r| r.0.0 == angle && r.0.1 == rpm && !r.4.is_empty())
+                .map(|r| r.4.clone())
+                .collect();
+            if let Some(phase) = BarPhaseLoad::fit(&runs, PHASE_MIN_BOX) {
+                bar_force.phase_by_design.push(PhasePoint { angle_deg: angle, rpm, phase });
+            }
+        }
+    }
+    if !bar_force.phase_by_design.is_empty() {
+        refit_fluctuation(&mut bar_force, &results, &angles, base);
     }
     let mut design: Vec<DesignPoint> = Vec::new();
     for r in &results {

@@ -305,7 +305,7 @@ pub fn run(a: Args) -> Result<()> {
         monitor = Some(cmd.spawn().context("cannot start the monitor")?);
         // Publish only once the monitor listens, so that it sees the run from its first bar.
         let t0 = std::time::Instant::now();
-        while bus.as_ref().is_some_and(|b| b.fill_subscribers() == 0) {
+        while bus.as_ref().is_some_and(|b| !b.subscribed()) {
             if t0.elapsed() > std::time::Duration::from_secs(10) {
                 if let Some(mut m) = monitor.take() {
                     let _ = m.kill();
@@ -318,11 +318,14 @@ pub fn run(a: Args) -> Result<()> {
     }
     if let (Some(w), Some(b)) = (a.wait_subscriber, bus.as_ref()) {
         let t0 = std::time::Instant::now();
-        while b.fill_subscribers() == 0 && t0.elapsed().as_secs_f64() < w {
+        // A subscriber on both streams: a monitor opens the fill one first (see `BusSink::subscribed`).
+        while !b.subscribed() && t0.elapsed().as_secs_f64() < w {
             std::thread::sleep(std::time::Duration::from_millis(20));
         }
-        if b.fill_subscribers() == 0 {
-            bail!("no subscriber on `{instance}` within {w} s (--wait-subscriber)");
+        if !b.subscribed() {
+            bail!(
+                "no subscriber on both the fill and the drive stream of `{instance}` within {w} s (--wait-subscriber)"
+            );
         }
     }
     // One run id on every stream of the run.

@@ -89,6 +89,9 @@ pub fn truth_trial(setup: &SimSetup, hidden: &Extensions, run: &TruthRun) -> Res
     Ok(trial)
 }
 
+/// The default configuration's billet length (m), about which [`draw_case`] draws a hidden length.
+const BASELINE_LENGTH_M: f64 = 0.050;
+
 /// The hidden effect of a test case: `mechanism` (a catalogue name, or `none` for the null) with its size
 /// drawn from `spec/diagnosis.md`'s ranges by `seed`.
 pub fn draw_case(mechanism: &str, seed: u64) -> Option<Extensions> {
@@ -128,7 +131,11 @@ pub fn draw_case(mechanism: &str, seed: u64) -> Option<Extensions> {
             ..e
         },
         "billet_shape" => {
-            Extensions { billet_shape: Some(BilletShape { length_m: u(0.040, 0.060), ..Default::default() }), ..e }
+            // The spec's 40–60 mm straddles the 50-mm baseline: a draw of 49.7 mm hides no effect. So the
+            // length differs from the baseline's by 5–10 mm, shorter or longer, within the spec's range.
+            let d = u(0.005, 0.010);
+            let length_m = if u(0.0, 1.0) < 0.5 { BASELINE_LENGTH_M - d } else { BASELINE_LENGTH_M + d };
+            Extensions { billet_shape: Some(BilletShape { length_m, ..Default::default() }), ..e }
         }
         "material_parameters" => {
             let f = 1.0 + if u(0.0, 1.0) < 0.5 { -u(0.2, 0.4) } else { u(0.2, 0.4) };
@@ -190,5 +197,24 @@ pub fn recovered(truth: &Extensions, cause: &crate::candidates::Candidate, tol: 
             near(p(k) - 1.0, f - 1.0)
         }
         _ => false,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The hidden billet length is drawn about the default configuration's length, 5–10 mm from it.
+    #[test]
+    fn hidden_billet_lengths_differ_from_the_baseline_by_5_to_10_mm() {
+        assert_eq!(BASELINE_LENGTH_M, canetwin_meter::config::Billets::default().length_m);
+        let (mut shorter, mut longer) = (0, 0);
+        for seed in 1..=40 {
+            let e = draw_case("billet_shape", seed).expect("a catalogue name");
+            let d = e.billet_shape.expect("billet_shape on").length_m - BASELINE_LENGTH_M;
+            assert!((0.005..=0.010).contains(&d.abs()), "seed {seed}: {d}");
+            if d < 0.0 { shorter += 1 } else { longer += 1 }
+        }
+        assert!(shorter >= 10 && longer >= 10, "{shorter} shorter, {longer} longer");
     }
 }

@@ -92,6 +92,11 @@ pub struct FillOutcome {
     /// The billets' force on the rake bars along the chain (N, all bars together, positive opposing the
     /// motion), averaged over each [`SERIES_EVERY_S`]: (t (s), billets in the box, mean force (N)).
     pub bar_force_series: Vec<(Real, u32, Real)>,
+    /// The same force by chain phase while the chain runs: its mean over each [`PHASE_BINS`]th of a bar
+    /// spacing of travel ([`crate::bar_phase`]), for the surrogate's periodic load.
+    ///
+    /// [`PHASE_BINS`]: crate::bar_phase::PHASE_BINS
+    pub bar_phase_samples: Vec<crate::bar_phase::PhaseSample>,
 }
 
 /// A seed-filling run, step by step (the twin drives it with its own chain source).
@@ -126,6 +131,7 @@ pub struct SeedFilling {
     force_acc: (Real, u32),
     last_bar_force: Real,
     bar_force_series: Vec<(Real, u32, Real)>,
+    phase: crate::bar_phase::PhaseSampler,
 }
 
 /// The DEM world with the device in it (no billets yet), the device, its fill counter and the material
@@ -205,6 +211,7 @@ impl SeedFilling {
             force_acc: (0.0, 0),
             last_bar_force: 0.0,
             bar_force_series: Vec::new(),
+            phase: Default::default(),
         })
     }
 
@@ -374,6 +381,13 @@ impl SeedFilling {
         self.last_bar_force = self.bar_force_terms().sum::<Real>();
         self.force_acc.0 += self.last_bar_force;
         self.force_acc.1 += 1;
+        self.phase.push(
+            self.device.bar_arc_m(0, state.travel_m),
+            self.device.bar_spacing_m,
+            state.speed_mps > 1e-3 && t > self.config.chain.start_s,
+            self.box_remaining,
+            self.last_bar_force,
+        );
         if t + 0.5 * dt >= self.next_series_s {
             self.box_series.push((t, self.box_remaining));
             let (sum, n) = std::mem::take(&mut self.force_acc);
@@ -429,6 +443,7 @@ impl SeedFilling {
             window_closed_s: window,
             box_series: self.box_series,
             bar_force_series: self.bar_force_series,
+            bar_phase_samples: self.phase.samples,
         }
     }
 }

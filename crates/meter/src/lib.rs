@@ -7,6 +7,7 @@
 //! angle of repose (Wang et al., Agriculture 2022, 12, 983). It knows nothing of hydraulics or
 //! iceoryx2. SI units throughout.
 
+pub mod bar_phase;
 pub mod chain;
 pub mod config;
 pub mod counter;

@@ -611,6 +611,12 @@ pub struct BarForceModel {
     /// and lets go, the flatter chain's a fraction of a newton, so one pooled fit suits no angle.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub fluctuation_by_angle: Vec<AngleFluctuation>,
+    /// The load's periodic part with every bar passing, relative to the mean, at each design angle and
+    /// speed ([`crate::bar_phase`]; absent in files calibrated before it: none). Each bar loads the chain
+    /// as it enters the bed, which puts lines at the bar-passing frequency and its harmonics in the
+    /// drive's pressure.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub phase_by_design: Vec<crate::bar_phase::PhasePoint>,
 }
 
 /// The load fluctuation at one design angle.
@@ -752,6 +758,12 @@ impl BarForceModel {
         }
     }
 
+    /// The load's periodic part at `angle_deg` and drive-wheel speed `rpm`
+    /// ([`crate::bar_phase::phase_load_at`]); `None` in a file without one.
+    pub fn phase_at(&self, angle_deg: f64, rpm: f64) -> Option<crate::bar_phase::BarPhaseLoad> {
+        crate::bar_phase::phase_load_at(&self.phase_by_design, angle_deg, rpm)
+    }
+
     /// Mean bar force (N) with `box_remaining` billets in a draining box at the chain angle `angle_deg`;
     /// never negative.
     pub fn force_n(&self, box_remaining: f64, angle_deg: f64) -> f64 {
@@ -802,6 +814,7 @@ impl BarForceModel {
             fed_coefficients: None,
             fluctuation: LoadFluctuation::default(),
             fluctuation_by_angle: Vec::new(),
+            phase_by_design: Vec::new(),
         }
     }
 }
@@ -1340,6 +1353,7 @@ mod tests {
                 fed_coefficients: None,
                 fluctuation: LoadFluctuation::default(),
                 fluctuation_by_angle: Vec::new(),
+                phase_by_design: Vec::new(),
             },
             design: vec![DesignPoint { angle_deg: 117.0, rpm: 90.0, seeds: vec![1, 2], bars: 170, feed_level: None }],
             fit: FitReport { bars: 170, log_likelihood: -200.0, log_likelihood_without_prev: -210.0, iterations: 30 },

@@ -93,10 +93,10 @@ fn start_monitor_with(inst: &str, max_runs: Option<u64>, f: impl FnOnce(&mut Mon
     Monitor { handle, out, stop }
 }
 
-/// Waits until the monitor has subscribed to the fill stream.
+/// Waits until the monitor has subscribed to the fill and the drive stream.
 fn wait_for_subscriber(sink: &BusSink) {
     let start = Instant::now();
-    while sink.fill_subscribers() == 0 {
+    while !sink.subscribed() {
         assert!(start.elapsed() < Duration::from_secs(10), "the monitor never subscribed");
         std::thread::sleep(Duration::from_millis(2));
     }

@@ -7,11 +7,13 @@
 //! billets left, the previous bar's count and whether the feed tops the box up ([`FedLatch`]), and takes
 //! them out of the box; they leave over the top sprocket when the bar gets there. A feed (the meter's
 //! `[feed]`: rate or level) refills the box. The bars' load on the drive is the calibrated mean force for
-//! the box level, the chain angle and the feed plus the calibrated fluctuation at that angle about it (a slow Ornstein–Uhlenbeck part and a fast white part, drawn from their own random stream so
+//! the box level, the chain angle and the feed, times its calibrated periodic part with the bars' passing
+//! at that angle and the chain's speed ([`canetwin_meter::bar_phase`]), plus the calibrated fluctuation at that angle about it (a slow Ornstein–Uhlenbeck part and a fast white part, drawn from their own random stream so
 //! that the counts' draws do not depend on them) while the chain runs. The fluctuation is not clipped at
 //! zero (that would raise the mean): a bar pushed along by the billets is a negative load for an instant.
 
 use crate::meter::{MeterEvents, MeterModel};
+use canetwin_meter::bar_phase::PhaseBySpeed;
 use canetwin_meter::chain::ChainState;
 use canetwin_meter::config::{FeedMode, SeedFillingConfig};
 use canetwin_meter::counter::{FillCounter, FillEvent};
@@ -49,6 +51,8 @@ pub struct SurrogateMeter {
     bar_force_n: f64,
     /// The load fluctuation at the chain angle.
     fluctuation: LoadFluctuation,
+    /// The load's periodic part with the bars' passing at the chain angle (none in an older file).
+    phase: Option<PhaseBySpeed>,
     /// The load fluctuation's state (N) and its random stream.
     load_x: f64,
     load_rng: ChaCha8Rng,
@@ -65,6 +69,7 @@ impl SurrogateMeter {
         let top = device.chain.centre_distance_m + 0.5 * std::f64::consts::PI * device.chain.radius_m;
         let to_top_m = top - device.counting_s_m;
         let fluctuation = model.bar_force.fluctuation_at(config.chain.angle_deg);
+        let phase = PhaseBySpeed::at_angle(&model.bar_force.phase_by_design, config.chain.angle_deg);
         Ok(Self {
             rng: ChaCha8Rng::seed_from_u64(config.simulation.seed ^ 0x5u64.rotate_left(60)),
             model,
@@ -80,6 +85,7 @@ impl SurrogateMeter {
             prev_count: None,
             fed: FedLatch::of(&config.feed),
             fluctuation,
+            phase,
             feed_tokens: 0.0,
             in_transit: VecDeque::new(),
             to_top_m,
@@ -182,7 +188,12 @@ impl MeterModel for SurrogateMeter {
             fl.step(&mut self.load_x, self.dt, a, b)
         };
         self.bar_force_n = if chain.speed_mps > 1e-3 && self.box_remaining >= 1.0 {
+            let periodic = self.phase.as_ref().map_or(1.0, |p| {
+                let phi = self.device.bar_arc_m(0, chain.travel_m) / self.device.bar_spacing_m;
+                p.factor(phi, self.rpm(chain.speed_mps))
+            });
             self.model.bar_force.force_fed_n(self.box_remaining, self.config.chain.angle_deg, self.fed.is_on())
+                * periodic
                 + fluctuation
         } else {
             0.0
