@@ -294,6 +294,22 @@ fn refit_fluctuation(
     bar_force.fluctuation_by_angle.sort_by(|a, b| a.angle_deg.total_cmp(&b.angle_deg));
 }
 
+/// [`design_run`], or with `level` [`fed_design_run`] for `fed_end_s` (s), and the part of its run
+/// folder's name that says so (`_feed<level>`, or empty for a draining box).
+pub fn design_run_at(
+    base: &canetwin_meter::config::Loaded<SeedFillingConfig>,
+    angle: f64,
+    rpm: f64,
+    seed: u64,
+    level: Option<u32>,
+    fed_end_s: f64,
+) -> (canetwin_meter::config::Loaded<SeedFillingConfig>, String) {
+    match level {
+        None => (design_run(base, angle, rpm, seed), String::new()),
+        Some(v) => (fed_design_run(base, angle, rpm, seed, v, fed_end_s), format!("_feed{v}")),
+    }
+}
+
 /// Drive-wheel rpm of a chain speed (m/s).
 fn rpm_of(cfg: &SeedFillingConfig, speed_mps: f64) -> f64 {
     speed_mps * 60.0 / (cfg.chain.sprocket_teeth as f64 * cfg.chain.pitch_m)
@@ -378,13 +394,8 @@ fn calibrate(a: &Args, base: &canetwin_meter::config::Loaded<SeedFillingConfig>)
     let pb = progress::bar(work.len() as u64, a.quiet, "calibrate", "runs");
     let t0 = std::time::Instant::now();
     let results = crate::pool::run_parallel(work.clone(), jobs, &pb, |(angle, rpm, seed, level)| {
-        let (l, dir) = match level {
-            None => (design_run(base, angle, rpm, seed), a.runs_dir.join(format!("{angle}deg_{rpm}rpm_s{seed}"))),
-            Some(v) => (
-                fed_design_run(base, angle, rpm, seed, v, a.fed_end_time),
-                a.runs_dir.join(format!("{angle}deg_{rpm}rpm_feed{v}_s{seed}")),
-            ),
-        };
+        let (l, feed) = design_run_at(base, angle, rpm, seed, level, a.fed_end_time);
+        let dir = a.runs_dir.join(format!("{angle}deg_{rpm}rpm{feed}_s{seed}"));
         if let Some(reused) = reuse(&dir, angle, rpm, seed, &l.config)? {
             return Ok(Some(((angle, rpm, seed, level), reused.0, reused.1, true, reused.2)));
         }

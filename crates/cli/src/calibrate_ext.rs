@@ -199,15 +199,9 @@ pub fn calibrate_extensions(
     let pb = progress::bar(work.len() as u64, quiet, "calibrate extensions", "runs");
     let t0 = std::time::Instant::now();
     let results = crate::pool::run_parallel(work.clone(), jobs, &pb, |(mech, label, ext, angle, seed)| {
-        let (mut l, dir) = match d.feed_level {
-            None => (crate::calibrate::design_run(base, angle, rpm, seed), format!("{label}_{angle}deg_s{seed}")),
-            Some(v) => (
-                crate::calibrate::fed_design_run(base, angle, rpm, seed, v, d.fed_end_s),
-                format!("{label}_{angle}deg_feed{v}_s{seed}"),
-            ),
-        };
+        let (mut l, feed) = crate::calibrate::design_run_at(base, angle, rpm, seed, d.feed_level, d.fed_end_s);
         l.config.extensions = ext.clone();
-        let dir = runs_dir.join(dir);
+        let dir = runs_dir.join(format!("{label}_{angle}deg{feed}_s{seed}"));
         let marker = dir.join("extension.toml");
         let reusable = std::fs::read_to_string(&marker).is_ok_and(|t| t == ext.to_toml());
         let rows: Vec<(u32, u32, u32)> = match canetwin_trial::Trial::read(&dir) {
