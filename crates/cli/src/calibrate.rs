@@ -247,14 +247,14 @@ fn refit_fluctuation(
     // (angle, residual windows, white intensities of the runs)
     let mut by_angle: Vec<(f64, Vec<Vec<f64>>, Vec<f64>)> =
         angles.iter().map(|&a| (a, Vec::new(), Vec::new())).collect();
+    // The mean load as fitted (the loop below refits only the fluctuation).
+    let model = &bar_force.clone();
     for r in results.iter().filter(|r| !r.4.is_empty()) {
         let ((angle, rpm, _, level), _, _, _, samples) = r;
-        let Some(profile) = bar_force.phase_at(*angle, *rpm) else { continue };
+        let Some(profile) = model.phase_at(*angle, *rpm) else { continue };
         let speed = rpm / 60.0 * c.sprocket_teeth as f64 * c.pitch_m;
         let bin_s = spacing / canetwin_meter::bar_phase::PHASE_BINS as f64 / speed;
         let bins = ((window / bin_s).round() as usize).max(1);
-        let owned = bar_force.clone();
-        let model = &owned;
         let mean_of = || {
             let mut latch = level.map_or(FedLatch::OFF, |v| FedLatch::level(v as f64));
             move |p: &PhaseSample| {

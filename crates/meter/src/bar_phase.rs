@@ -191,28 +191,17 @@ impl BarPhaseLoad {
             if kept.is_empty() {
                 continue;
             }
+            let period_of = |s: &PhaseSample| s.bin.div_euclid(PHASE_BINS as i64);
+            let chunks: Vec<&[&PhaseSample]> = kept.chunk_by(|a, b| period_of(a) == period_of(b)).collect();
             // The run's typical load: the trimmed mean of its periods' means (a jam's periods do not
             // count).
-            let mut means: Vec<f64> = Vec::new();
-            let mut i = 0;
-            while i < kept.len() {
-                let p = kept[i].bin.div_euclid(PHASE_BINS as i64);
-                let j = i + kept[i..].iter().take_while(|s| s.bin.div_euclid(PHASE_BINS as i64) == p).count();
-                means.push(kept[i..j].iter().map(|s| s.force_n).sum::<f64>() / (j - i) as f64);
-                i = j;
-            }
+            let mut means: Vec<f64> =
+                chunks.iter().map(|c| c.iter().map(|s| s.force_n).sum::<f64>() / c.len() as f64).collect();
             let mean = trimmed_mean(&mut means, TRIM);
             if mean <= 0.0 {
                 continue;
             }
-            let mut i = 0;
-            while i < kept.len() {
-                let p = kept[i].bin.div_euclid(PHASE_BINS as i64);
-                let mut j = i;
-                while j < kept.len() && kept[j].bin.div_euclid(PHASE_BINS as i64) == p {
-                    j += 1;
-                }
-                let period = &kept[i..j];
+            for period in &chunks {
                 let whole = period.len() == PHASE_BINS
                     && period.iter().enumerate().all(|(k, s)| s.bin.rem_euclid(PHASE_BINS as i64) == k as i64);
                 if whole {
@@ -222,7 +211,6 @@ impl BarPhaseLoad {
                     }
                     periods += 1;
                 }
-                i = j;
             }
         }
         if periods < 20 {
@@ -271,16 +259,16 @@ pub fn residual_windows(
     let mut series: Vec<f64> = Vec::new();
     let (mut sum, mut n) = (0.0, 0usize);
     let mut last: Option<i64> = None;
-    for s in samples {
-        if last.is_some_and(|b| s.bin != b + 1) {
+    for (bin, r) in residuals(samples, profile, &mut mean_of) {
+        if last.is_some_and(|b| bin != b + 1) {
             if series.len() >= 2 {
                 out.push(std::mem::take(&mut series));
             }
             series.clear();
             (sum, n) = (0.0, 0);
         }
-        last = Some(s.bin);
-        sum += s.force_n - mean_of(s) * profile.bin_factor(s.bin);
+        last = Some(bin);
+        sum += r;
         n += 1;
         if n == w {
             series.push(sum / w as f64);
@@ -291,6 +279,15 @@ pub fn residual_windows(
         out.push(series);
     }
     out
+}
+
+/// (bin, force − mean × the profile's mean over the bin) of each sample, `mean_of` called in order.
+fn residuals(
+    samples: &[PhaseSample],
+    profile: &BarPhaseLoad,
+    mean_of: &mut impl FnMut(&PhaseSample) -> f64,
+) -> Vec<(i64, f64)> {
+    samples.iter().map(|s| (s.bin, s.force_n - mean_of(s) * profile.bin_factor(s.bin))).collect()
 }
 
 /// Robust standard deviations past which a bin-to-bin difference is left out in [`white_intensity`]: the
@@ -310,8 +307,7 @@ pub fn white_intensity(
     mut mean_of: impl FnMut(&PhaseSample) -> f64,
     bin_s: f64,
 ) -> Option<f64> {
-    let r: Vec<(i64, f64)> =
-        samples.iter().map(|s| (s.bin, s.force_n - mean_of(s) * profile.bin_factor(s.bin))).collect();
+    let r = residuals(samples, profile, &mut mean_of);
     let d: Vec<f64> = r.windows(2).filter(|w| w[1].0 == w[0].0 + 1).map(|w| w[1].1 - w[0].1).collect();
     if d.len() < 100 {
         return None;
