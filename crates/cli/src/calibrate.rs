@@ -122,6 +122,15 @@ const BAR_PHASE_CSV: &str = "bar_phase.csv";
 /// no bed for the bars to enter.
 const PHASE_MIN_BOX: u32 = 20;
 
+/// Writes a run's phase samples as [`BAR_PHASE_CSV`] in its folder `dir`.
+pub fn write_phase_csv(dir: &Path, samples: &[PhaseSample]) -> Result<()> {
+    let mut csv = String::from("bin,box_remaining,bar_force_n\n");
+    for p in samples {
+        csv.push_str(&format!("{},{},{}\n", p.bin, p.box_remaining, p.force_n));
+    }
+    write_atomic(&dir.join(BAR_PHASE_CSV), csv.as_bytes())
+}
+
 /// The samples of a [`BAR_PHASE_CSV`] text, `path` naming it in errors.
 fn parse_phase_csv(path: &Path, text: &str) -> Result<Vec<PhaseSample>> {
     let mut lines = text.lines();
@@ -420,11 +429,7 @@ fn calibrate(a: &Args, base: &canetwin_meter::config::Loaded<SeedFillingConfig>)
         }
         write_atomic(&dir.join(BAR_FORCE_CSV), csv.as_bytes())?;
         let phase = r.outcome.bar_phase_samples.clone();
-        let mut csv = String::from("bin,box_remaining,bar_force_n\n");
-        for p in &phase {
-            csv.push_str(&format!("{},{},{}\n", p.bin, p.box_remaining, p.force_n));
-        }
-        write_atomic(&dir.join(BAR_PHASE_CSV), csv.as_bytes())?;
+        write_phase_csv(&dir, &phase)?;
         let fed = FedLatch::of(&l.config.feed);
         let data = run_data(angle, rpm, fed, r.outcome.events.iter().map(|e| (e.count, e.box_remaining)));
         Ok(Some(((angle, rpm, seed, level), data, force, false, phase)))

@@ -214,6 +214,8 @@ pub fn calibrate_extensions(
                 if r.interrupted {
                     return Ok(None);
                 }
+                // The bars' load by chain phase too, for the extensions' effect on it (not fitted yet).
+                crate::calibrate::write_phase_csv(&dir, &r.outcome.bar_phase_samples)?;
                 write_atomic(&marker, ext.to_toml().as_bytes())?;
                 r.outcome.events.iter().map(|e| (e.count, e.box_remaining, e.bar_index)).collect()
             }
