@@ -119,8 +119,8 @@ pub fn to_markdown(d: &Diagnosis, trial_name: &str, plots: &[String]) -> String 
             Some(k) => writeln!(
                 s,
                 "The strongest `drive_spectrum` line, at {f:.2} Hz, is harmonic {k} of the bar-passing frequency \
-                 (chain speed / bar spacing): the bars' own load as they enter the bed, which the surrogate's \
-                 load does not have.\n"
+                 (chain speed / bar spacing): the bars' own load as they enter the bed, stronger or weaker in \
+                 the data than in the surrogate's periodic load for this angle and speed.\n"
             ),
             None => writeln!(s, "The strongest `drive_spectrum` line is at {f:.2} Hz.\n"),
         };

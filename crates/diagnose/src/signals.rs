@@ -8,16 +8,24 @@ use canetwin_meter::stats::{gamma_q, median, median_in_place};
 pub const LONG_RATIO: f64 = 1.5;
 /// Interval ratio below which a Hall interval counts as short (a spurious edge).
 pub const SHORT_RATIO: f64 = 0.6;
+/// How far (relative) a fault's pattern may be from its exact form: a spurious edge's short interval and
+/// its neighbour add up to the intervals just outside them, a missing edge's interval is twice them.
+pub const PATTERN_TOLERANCE: f64 = 0.15;
 
 /// The Hall intervals of steady running, classified.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct HallStats {
     /// Intervals.
     pub intervals: usize,
-    /// Long ones (ratio > [`LONG_RATIO`]).
+    /// Long ones (ratio > [`LONG_RATIO`]) with a missing edge's pattern: about twice the intervals on
+    /// either side ([`missing_edge`]).
     pub long: usize,
-    /// Short ones (ratio < [`SHORT_RATIO`]).
+    /// Short ones (ratio < [`SHORT_RATIO`]) with a spurious edge's pattern: with a neighbour they make up
+    /// about one of the intervals just outside the pair ([`spurious_edge`]).
     pub short: usize,
+    /// Long or short ones without a fault's pattern: the wheel itself stopping or surging (a jammed
+    /// bed holds the chain, the pressure builds and the chain runs away when it gives), not the sensor.
+    pub transient: usize,
     /// Robust standard deviation of the normal intervals' ratio (1.4826 × MAD).
     pub jitter: f64,
     /// Magnet under the sensor at the middle of each long interval (by the wheel's angle).
@@ -46,7 +54,9 @@ pub fn hall_stats(obs: &Observed) -> HallStats {
         let m = median_in_place(&mut buf);
         let r = d[i] / m.max(1e-12);
         out.ratios.push((edges[i + 1], r));
-        if r > LONG_RATIO {
+        if (r > LONG_RATIO && !missing_edge(&d, i)) || (r < SHORT_RATIO && !spurious_edge(&d, i)) {
+            out.transient += 1;
+        } else if r > LONG_RATIO {
             out.long += 1;
             let mid = 0.5 * (edges[i] + edges[i + 1]);
             let revs = interpolate(&obs.wheel_revs, mid).unwrap_or(0.0);
@@ -62,6 +72,30 @@ pub fn hall_stats(obs: &Observed) -> HallStats {
     let mut dev: Vec<f64> = normal.iter().map(|r| (r - med).abs()).collect();
     out.jitter = 1.4826 * median_in_place(&mut dev);
     out
+}
+
+/// The mean of the intervals at `a` and `b` of `d` that exist.
+fn outside_mean(d: &[f64], a: Option<usize>, b: usize) -> Option<f64> {
+    let v: Vec<f64> = a.into_iter().chain((b < d.len()).then_some(b)).map(|k| d[k]).collect();
+    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}
+
+/// Whether the short interval `i` of `d` is a spurious edge's: with the interval before or after it, it
+/// makes up one interval like those just outside the pair (within [`PATTERN_TOLERANCE`]). The wheel
+/// surging shortens a run of intervals alike, so a pair of them adds up to twice its outside neighbours.
+pub fn spurious_edge(d: &[f64], i: usize) -> bool {
+    let pair = |a: usize, b: usize| {
+        outside_mean(d, a.checked_sub(1), b + 1)
+            .is_some_and(|m| ((d[a] + d[b]) / m.max(1e-12) - 1.0).abs() <= PATTERN_TOLERANCE)
+    };
+    (i > 0 && pair(i - 1, i)) || (i + 1 < d.len() && pair(i, i + 1))
+}
+
+/// Whether the long interval `i` of `d` is a missing edge's: about twice the intervals on either side
+/// (within [`PATTERN_TOLERANCE`]). A stall is any length, and the chain leaving it is fast.
+pub fn missing_edge(d: &[f64], i: usize) -> bool {
+    outside_mean(d, i.checked_sub(1), i + 1)
+        .is_some_and(|m| (d[i] / (2.0 * m.max(1e-12)) - 1.0).abs() <= PATTERN_TOLERANCE)
 }
 
 /// Log-likelihood of the interval classes under rates (long, short) per interval.
@@ -206,4 +240,45 @@ pub fn leakage_estimate(d: &DriveSeries, displacement_m3_per_rev: f64, valve_max
     let mean = est.iter().sum::<f64>() / m as f64;
     let var = est.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (m - 1) as f64;
     (mean, (var / m as f64).sqrt(), m)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Steady intervals of 55.5 ms with one fault or transient spliced in at index 10.
+    fn steady_with(fault: &[f64]) -> Vec<f64> {
+        let mut d = vec![0.0555; 10];
+        d.extend_from_slice(fault);
+        d.extend(std::iter::repeat_n(0.0555, 10));
+        d
+    }
+
+    /// A bounce 0.5 ms after an edge (the twin's `double_pulse_delay_s`) and a spurious edge in the middle
+    /// of an interval are spurious edges; a missing magnet's double interval is a missing edge.
+    #[test]
+    fn sensor_faults_have_their_patterns() {
+        let bounce = steady_with(&[0.0005, 0.0550]);
+        assert!(spurious_edge(&bounce, 10));
+        let middle = steady_with(&[0.0200, 0.0355]);
+        assert!(spurious_edge(&middle, 10) && spurious_edge(&middle, 11));
+        let missing = steady_with(&[0.1110]);
+        assert!(missing_edge(&missing, 10));
+        assert!(spurious_edge(&[0.0005, 0.0550, 0.0555], 0), "at the start of the log, one outside neighbour");
+    }
+
+    /// A stall and the chain's surge when a jammed bed gives, as the DEM twin logged them (box vibration,
+    /// seed 21, t = 146.0 s): neither a missing edge nor spurious ones, though each interval crosses the
+    /// long or the short threshold.
+    #[test]
+    fn a_stall_and_surge_is_not_a_sensor_fault() {
+        let d = steady_with(&[0.1237, 0.0182, 0.0194, 0.0209, 0.0227, 0.0247, 0.0274, 0.0310, 0.0363, 0.0451]);
+        assert!(!missing_edge(&d, 10));
+        for i in 11..=16 {
+            assert!(!spurious_edge(&d, i), "interval {i}");
+        }
+        let slow = steady_with(&[0.0906, 0.0598, 0.0253, 0.0283, 0.0326]);
+        assert!(!missing_edge(&slow, 10));
+        assert!(!spurious_edge(&slow, 12));
+    }
 }

@@ -3,7 +3,10 @@
 //! Prints per mechanism how often the cause was named with its parameters within ±25 % and a positive
 //! held-out gain (hits), and for the null how often anything was claimed (false alarms).
 //!
-//! `cargo run --release -p canetwin-diagnose-sweep -- [-v] [SEEDS] [MECHANISM ...]`
+//! `cargo run --release -p canetwin-diagnose-sweep -- [-v] [--duration S] [SEEDS] [MECHANISM ...]`
+//!
+//! `--duration S` runs every truth trial for S seconds of simulated time instead of the test's own length
+//! ([`TruthRun::for_mechanism`]).
 
 use canetwin_diagnose::hidden::{TruthRun, draw_case, recovered, truth_trial};
 use canetwin_diagnose::sim::SimSetup;
@@ -15,6 +18,17 @@ fn main() {
     // `-v`: every dimension's p-value, the residual ones and the best candidates per case.
     let verbose = args.iter().any(|a| a == "-v");
     args.retain(|a| a != "-v");
+    let mut duration: Option<f64> = None;
+    if let Some(i) = args.iter().position(|a| a == "--duration") {
+        match args.get(i + 1).and_then(|s| s.parse::<f64>().ok()).filter(|d| *d > 0.0 && d.is_finite()) {
+            Some(d) => duration = Some(d),
+            None => {
+                eprintln!("error: --duration needs a positive number of seconds");
+                std::process::exit(2);
+            }
+        }
+        args.drain(i..i + 2);
+    }
     let seeds: u64 = args.first().and_then(|s| s.parse().ok()).unwrap_or(10);
     let chosen: Vec<String> = args.iter().skip(1).cloned().collect();
     let mut mechs: Vec<&str> = MECHANISMS.to_vec();
@@ -45,7 +59,10 @@ fn main() {
         let (mut hit, mut named, mut amb_ok, mut amb, mut unex, mut none, mut other) = (0, 0, 0, 0, 0, 0, 0);
         for seed in 1..=seeds {
             let truth = draw_case(m, seed).expect("a catalogue name");
-            let run = TruthRun { seed: 100 * seed + 7, ..TruthRun::for_mechanism(m) };
+            let mut run = TruthRun { seed: 100 * seed + 7, ..TruthRun::for_mechanism(m) };
+            if let Some(d) = duration {
+                run.duration_s = d;
+            }
             let d = match truth_trial(&setup, &truth, &run)
                 .and_then(|t| diagnose_trial(&t, &setup, &surrogate, &Options::default()))
             {
