@@ -6,6 +6,7 @@ use crate::output::{ensure_dir, write_atomic, write_json};
 use crate::progress;
 use anyhow::{Context, Result, bail};
 use canetwin_meter::bar_phase::{BarPhaseLoad, PhasePoint, PhaseSample};
+use canetwin_meter::carried_load::{LoadInputs, LoadSample, carried_counts};
 use canetwin_meter::config::SeedFillingConfig;
 use canetwin_meter::stats::{chi_square_sf, cluster_ratio_se, rao_scott_factor, sample_sd};
 use canetwin_meter::surrogate::{
@@ -108,7 +109,7 @@ fn feed_level(s: &str) -> std::result::Result<Option<u32>, String> {
 
 /// A run's bars with their inputs, its load samples (billets in the box, mean bar force (N)) and its load
 /// by chain phase.
-type RunData = (Vec<(FillInputs, u32)>, Vec<(f64, f64)>, Vec<PhaseSample>);
+type RunData = (Vec<(FillInputs, u32)>, Vec<(f64, f64)>, Vec<PhaseSample>, Vec<(f64, u32)>);
 
 /// The bars' load samples of a calibration run (billets in the box, mean force (N) over 0.1 s, while the
 /// chain runs), written beside its trial folder so that the run can be reused.
@@ -179,7 +180,8 @@ fn reuse(dir: &Path, angle: f64, rpm: f64, seed: u64, cfg: &SeedFillingConfig) -
         Ok(text) => parse_phase_csv(&phase_path, &text)?,
         Err(_) => Vec::new(),
     };
-    Ok(Some((data, force, phase)))
+    let bars = t.fills.iter().map(|f| (f.t_s, f.count)).collect();
+    Ok(Some((data, force, phase, bars)))
 }
 
 /// One bar of a run, with what the model conditions on (`fed`: the run's feed).
@@ -232,7 +234,38 @@ pub fn fed_design_run(
 
 /// One calibration run's result: (angle (degrees), rpm, seed, feed level), its bars, its 0.1-s load
 /// samples, whether it was reused, its load by chain phase.
-type RunResult = ((f64, f64, u64, Option<u32>), Vec<(FillInputs, u32)>, Vec<(f64, f64)>, bool, Vec<PhaseSample>);
+/// A calibration run: (angle, rpm, seed, feed level), its bars, its load samples (billets in the box,
+/// force), whether it was reused, its load by chain phase, and its counted bars' (time (s), count).
+type RunResult =
+    ((f64, f64, u64, Option<u32>), Vec<(FillInputs, u32)>, Vec<(f64, f64)>, bool, Vec<PhaseSample>, Vec<(f64, u32)>);
+
+/// The time (s) of a run's `k`-th load sample in `bar_force.csv`: the samples are the 0.1-s means from
+/// one second after the chain's start (`chain_start_s`), so the k-th one is centred 0.1 (k + ½) s after
+/// that, within half a window (the file has no time column; whether the first window ends a step
+/// before or after that second is a rounding of the step times).
+fn load_sample_time(chain_start_s: f64, k: usize) -> f64 {
+    chain_start_s + 1.0 + canetwin_meter::filling::SERIES_EVERY_S * (k as f64 + 0.5)
+}
+
+/// A run's load samples with what the carried-load model conditions on (`fed`: each sample's feed,
+/// `bars`: the counted bars over which the carried count is averaged); the samples before the first
+/// counted bar are left out.
+fn load_samples(r: &RunResult, fed: &[bool], chain_start_s: f64, bars: usize) -> Vec<(usize, LoadSample)> {
+    let ((angle, rpm, ..), _, force, _, _, counted) = r;
+    let times: Vec<f64> = (0..force.len()).map(|k| load_sample_time(chain_start_s, k)).collect();
+    let carried = carried_counts(counted, &times, bars);
+    force
+        .iter()
+        .zip(fed)
+        .zip(carried)
+        .enumerate()
+        .filter_map(|(k, ((&(n, f), &fed), c))| {
+            let inputs =
+                LoadInputs { angle_deg: *angle, rpm: *rpm, box_remaining: n, fed, carried: c?, mass_ratio: 1.0 };
+            Some((k, LoadSample { inputs, force_n: f }))
+        })
+        .collect()
+}
 
 /// Refits the load's fluctuation, pooled and at each angle, to the runs that recorded their load by chain
 /// phase, about the mean load times its periodic part: the 0.1-s means alone cannot tell the bars'
@@ -259,17 +292,38 @@ fn refit_fluctuation(
     // The mean load as fitted (the loop below refits only the fluctuation).
     let model = &bar_force.clone();
     for r in results.iter().filter(|r| !r.4.is_empty()) {
-        let ((angle, rpm, _, level), _, _, _, samples) = r;
+        let ((angle, rpm, _, level), _, _, _, samples, counted) = r;
         let Some(profile) = model.phase_at(*angle, *rpm) else { continue };
         let speed = rpm / 60.0 * c.sprocket_teeth as f64 * c.pitch_m;
         let bin_s = spacing / canetwin_meter::bar_phase::PHASE_BINS as f64 / speed;
         let bins = ((window / bin_s).round() as usize).max(1);
+        // A bin's time (s): the chain runs at one speed from its start, where the sampling begins (the
+        // first whole bin is the second entered).
+        let first = samples[0].bin;
+        let time_of = move |bin: i64| c.start_s + ((bin - first) as f64 + 1.5) * bin_s;
         let mean_of = || {
             let mut latch = level.map_or(FedLatch::OFF, |v| FedLatch::level(v as f64));
             move |p: &PhaseSample| {
                 let n = f64::from(p.box_remaining);
                 let fed = latch.update(n);
-                if p.box_remaining > 0 { model.force_fed_n(n, *angle, fed) } else { 0.0 }
+                if p.box_remaining == 0 {
+                    return 0.0;
+                }
+                let carried = carried_counts(counted, &[time_of(p.bin)], model.carried_bars)[0];
+                match carried {
+                    Some(carried) if !model.carried.is_empty() => {
+                        let x = LoadInputs {
+                            angle_deg: *angle,
+                            rpm: *rpm,
+                            box_remaining: n,
+                            fed,
+                            carried,
+                            mass_ratio: 1.0,
+                        };
+                        model.mean_n(&x)
+                    }
+                    _ => model.force_fed_n(n, *angle, fed),
+                }
             }
         };
         let series = canetwin_meter::bar_phase::residual_windows(samples, &profile, mean_of(), bins);
@@ -406,7 +460,7 @@ fn calibrate(a: &Args, base: &canetwin_meter::config::Loaded<SeedFillingConfig>)
         let (l, feed) = design_run_at(base, angle, rpm, seed, level, a.fed_end_time);
         let dir = a.runs_dir.join(format!("{angle}deg_{rpm}rpm{feed}_s{seed}"));
         if let Some(reused) = reuse(&dir, angle, rpm, seed, &l.config)? {
-            return Ok(Some(((angle, rpm, seed, level), reused.0, reused.1, true, reused.2)));
+            return Ok(Some(((angle, rpm, seed, level), reused.0, reused.1, true, reused.2, reused.3)));
         }
         let r = run_into(&l, &dir, Some(threads), None, None, true).map_err(|e| {
             let fed = level.map_or(String::new(), |v| format!(", fed to {v}"));
@@ -432,7 +486,8 @@ fn calibrate(a: &Args, base: &canetwin_meter::config::Loaded<SeedFillingConfig>)
         write_phase_csv(&dir, &phase)?;
         let fed = FedLatch::of(&l.config.feed);
         let data = run_data(angle, rpm, fed, r.outcome.events.iter().map(|e| (e.count, e.box_remaining)));
-        Ok(Some(((angle, rpm, seed, level), data, force, false, phase)))
+        let counted = r.outcome.events.iter().map(|e| (e.t_s, e.count)).collect();
+        Ok(Some(((angle, rpm, seed, level), data, force, false, phase, counted)))
     })?;
     pb.finish_and_clear();
     if progress::interrupted() {
@@ -486,11 +541,16 @@ fn calibrate(a: &Args, base: &canetwin_meter::config::Loaded<SeedFillingConfig>)
         v
     };
     let mut bar_force = BarForceModel::fit_with_fed(&split(false), &split(true));
-    let residuals: Vec<Vec<f64>> = results
-        .iter()
-        .zip(&fed_flags)
-        .map(|(r, fl)| r.2.iter().zip(fl).map(|(&(n, f), &fed)| f - bar_force.force_fed_n(n, r.0.0, fed)).collect())
-        .collect();
+    // The mean load in what the bars carry, and the residuals about it (from each run's first counted bar).
+    let start = base.config.chain.start_s;
+    let bars = base.config.chain.rake_bars as usize;
+    let samples: Vec<Vec<(usize, LoadSample)>> =
+        results.iter().zip(&fed_flags).map(|(r, fl)| load_samples(r, fl, start, bars)).collect();
+    let all: Vec<LoadSample> = samples.iter().flat_map(|v| v.iter().map(|x| x.1)).collect();
+    bar_force.carried = canetwin_meter::carried_load::fit(&all);
+    bar_force.carried_bars = if bar_force.carried.is_empty() { 0 } else { bars };
+    let residuals: Vec<Vec<f64>> =
+        samples.iter().map(|v| v.iter().map(|(_, s)| s.force_n - bar_force.mean_n(&s.inputs)).collect()).collect();
     let window = canetwin_meter::filling::SERIES_EVERY_S;
     bar_force.fluctuation = LoadFluctuation::fit(&residuals, window);
     let mut angles: Vec<f64> = results.iter().map(|r| r.0.0).collect();

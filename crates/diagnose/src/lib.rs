@@ -165,6 +165,8 @@ pub struct Diagnosis {
     pub alternatives: Vec<Candidate>,
     /// Dimensions left unexplained.
     pub unexplained: Vec<&'static str>,
+    /// Candidates within ΔBIC 2 of the best that the residual check contradicted (set aside).
+    pub rejected: Vec<Rejected>,
     /// Held-out gain of the cause.
     pub gain: Option<Gain>,
     /// The data reduced.
@@ -371,6 +373,7 @@ pub fn diagnose_trial(
         verdict: Verdict::NoSignificantDiscrepancy,
         discrepancies,
         residual: Vec::new(),
+        rejected: Vec::new(),
         candidates: candidates.clone(),
         cause: None,
         alternative: None,
@@ -407,33 +410,105 @@ pub fn diagnose_trial(
         d.unexplained = significant;
         return Ok(d);
     };
-    // The residual check: the counts under the fitted extension, the drive and sensor data against runs
-    // of the extended twin itself.
-    let ext_reference = Reference::of_extension(setup, &obs, &best.ext, opts.runs, opts.seed)?;
-    let ext_model = crate::model(setup, surrogate, &obs, &ext_reference);
-    let line = best.ext.chain_vibration.as_ref().and_then(|c| {
-        if c.amplitude_m > 0.0 {
-            Some(c.frequency_hz)
-        } else if c.chordal_action {
+    // The residual check, for the best and every other mechanism within ΔBIC 2 of it: the counts under
+    // the fitted extension, the drive and sensor data against runs of the extended twin itself. A
+    // candidate that leaves a significant discrepancy unexplained is contradicted by the data; the others
+    // stand (the counts alone may not tell a box vibration from a billet length, but the load they put on
+    // the drive, and with it the Hall jitter, can).
+    let mut close: Vec<Candidate> = vec![best.clone()];
+    close.extend(
+        candidates
+            .iter()
+            .skip(1)
+            .filter(|c| c.mechanism != best.mechanism && c.score - best.score < AMBIGUOUS_BIC)
+            .cloned(),
+    );
+    let mut checked: Vec<(Candidate, Vec<Discrepancy>, Vec<&'static str>)> = Vec::new();
+    for c in close {
+        let (residual, left) = residual_check(setup, surrogate, &obs, &view, opts, &d, &significant, &c)?;
+        checked.push((c, residual, left));
+    }
+    let standing: Vec<usize> = (0..checked.len()).filter(|&i| checked[i].2.is_empty()).collect();
+    d.rejected = checked
+        .iter()
+        .filter(|x| !x.2.is_empty())
+        .map(|x| Rejected { mechanism: x.0.mechanism, variant: x.0.variant, score: x.0.score, left: x.2.clone() })
+        .collect();
+    let Some(&first) = standing.first() else {
+        let (best, residual, left) = checked.swap_remove(0);
+        d.probabilities.1 = model.fill.all_probabilities(&view.bars, &best.ext);
+        d.gain = Some(held_out_gain(&model, &obs, &best, hyd));
+        d.residual = residual;
+        d.cause = Some(best);
+        d.verdict = Verdict::UnexplainedDiscrepancy;
+        d.unexplained = left;
+        return Ok(d);
+    };
+    let cause = checked[first].0.clone();
+    d.residual = checked[first].1.clone();
+    d.probabilities.1 = model.fill.all_probabilities(&view.bars, &cause.ext);
+    d.gain = Some(held_out_gain(&model, &obs, &cause, hyd));
+    d.cause = Some(cause);
+    // The other standing mechanisms within ΔBIC 2 of the best make the verdict ambiguous.
+    let others: Vec<Candidate> = standing.iter().skip(1).map(|&i| checked[i].0.clone()).collect();
+    if let Some(second) = others.first() {
+        d.verdict = Verdict::Ambiguous;
+        d.alternative = Some(second.clone());
+        d.alternatives = others;
+        return Ok(d);
+    }
+    d.verdict = Verdict::CauseFound;
+    Ok(d)
+}
+
+/// A candidate the residual check contradicted.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Rejected {
+    /// Its mechanism.
+    pub mechanism: &'static str,
+    /// Its variant.
+    pub variant: &'static str,
+    /// Its score (ΔBIC).
+    pub score: f64,
+    /// The dimensions it left significant and unexplained.
+    pub left: Vec<&'static str>,
+}
+
+/// The residual check of candidate `c`: every dimension's test under its fitted extension (the counts
+/// under the extension, the drive and sensor data against runs of the extended twin), and the dimensions
+/// it leaves unexplained: still significant, significant before (`significant`), and outside its own
+/// signature (the catalogue's). Within its signature the score decides; what remains there after the fit
+/// is the parameters' precision (a strong vibration's exact ripple, the Hall intervals it shakes). The
+/// counts' own dimensions are fitted directly, though: there the fit must take at least half the evidence
+/// away (−ln p halved), or a cause that leaves the counts as wrong as the baseline did (a spectral line
+/// fitted with no effect on the counts) would pass for their explanation.
+#[allow(clippy::too_many_arguments)]
+fn residual_check(
+    setup: &SimSetup,
+    surrogate: &SurrogateFile,
+    obs: &Observed,
+    view: &View,
+    opts: &Options,
+    d: &Diagnosis,
+    significant: &[&'static str],
+    c: &Candidate,
+) -> Result<(Vec<Discrepancy>, Vec<&'static str>), DiagnoseError> {
+    let ext_reference = Reference::of_extension(setup, obs, &c.ext, opts.runs, opts.seed)?;
+    let ext_model = crate::model(setup, surrogate, obs, &ext_reference);
+    let line = c.ext.chain_vibration.as_ref().and_then(|v| {
+        if v.amplitude_m > 0.0 {
+            Some(v.frequency_hz)
+        } else if v.chordal_action {
             Some(f64::from(obs.teeth) * obs.mean_rpm() / 60.0)
         } else {
             None
         }
     });
-    d.residual = tests(&ext_model, &obs, &view, &best.ext, line);
-    d.probabilities.1 = model.fill.all_probabilities(&view.bars, &best.ext);
-    let left: Vec<&'static str> = d
-        .residual
+    let residual = tests(&ext_model, obs, view, &c.ext, line);
+    let left = residual
         .iter()
         .filter(|r| {
-            // Still significant, outside the mechanism's own signature (the catalogue's): something the
-            // mechanism does not explain. Within its signature the score decides; what remains there after
-            // the fit is the parameters' precision (a strong vibration's exact ripple, the Hall intervals it
-            // shakes), reported in `residual` but not held against the cause. The counts' own dimensions
-            // are fitted directly, though: there the fit must take at least half the evidence away (−ln p
-            // halved), or a cause that leaves the counts as wrong as the baseline did (a spectral line
-            // fitted with no effect on the counts) would pass for their explanation.
-            let own = signature(best.mechanism).contains(&r.dimension);
+            let own = signature(c.mechanism).contains(&r.dimension);
             let counts = FILL_DIMENSIONS.contains(&r.dimension);
             let before = d.discrepancies.iter().find(|x| x.dimension == r.dimension).map_or(1.0, |x| x.p_value);
             let explained = !counts || -r.p_value.max(1e-300).ln() < 0.5 * -before.max(1e-300).ln();
@@ -441,28 +516,7 @@ pub fn diagnose_trial(
         })
         .map(|r| r.dimension)
         .collect();
-    d.gain = Some(held_out_gain(&model, &obs, &best, hyd));
-    d.cause = Some(best.clone());
-    if !left.is_empty() {
-        d.verdict = Verdict::UnexplainedDiscrepancy;
-        d.unexplained = left;
-        return Ok(d);
-    }
-    // Runners-up of other mechanisms within ΔBIC 2 (a mechanism's own variants do not make it ambiguous).
-    let close: Vec<Candidate> = candidates
-        .iter()
-        .skip(1)
-        .filter(|c| c.mechanism != best.mechanism && c.score - best.score < AMBIGUOUS_BIC)
-        .cloned()
-        .collect();
-    if let Some(second) = close.first() {
-        d.verdict = Verdict::Ambiguous;
-        d.alternative = Some(second.clone());
-        d.alternatives = close;
-        return Ok(d);
-    }
-    d.verdict = Verdict::CauseFound;
-    Ok(d)
+    Ok((residual, left))
 }
 
 /// A rig vibration's amplitude from its line in the pressure: the ripple grows with it (linearly until

@@ -49,6 +49,8 @@ pub fn to_json(d: &Diagnosis, extension_file: Option<&str>) -> Value {
         "best_partial": (d.verdict == Verdict::UnexplainedDiscrepancy).then(|| d.cause.as_ref().map(candidate_json)).flatten(),
         "unexplained_dimensions": d.unexplained,
         "residual_discrepancies": d.residual,
+        "rejected_candidates": d.rejected.iter().map(|r| json!({"mechanism": r.mechanism, "variant": r.variant,
+            "score": r.score, "unexplained_dimensions": r.left})).collect::<Vec<_>>(),
         "candidates": d.candidates.iter().map(candidate_json).collect::<Vec<_>>(),
         "not_calibrated": d.not_calibrated,
         "extension": cause.and(extension_file),
@@ -134,16 +136,31 @@ pub fn to_markdown(d: &Diagnosis, trial_name: &str, plots: &[String]) -> String 
         let _ = writeln!(s, "\nNot fitted (no calibrated effect in the surrogate): {}.", d.not_calibrated.join(", "));
     }
     let _ = writeln!(s);
+    for r in &d.rejected {
+        let _ = writeln!(
+            s,
+            "Set aside: `{}` ({}, ΔBIC {:.1}) fits the counts as well, but under it {} stays significant.\n",
+            r.mechanism,
+            r.variant,
+            r.score,
+            r.left.iter().map(|x| format!("`{x}`")).collect::<Vec<_>>().join(", ")
+        );
+    }
     match (d.verdict, &d.cause) {
         (Verdict::CauseFound, Some(c)) => {
             let _ = writeln!(
                 s,
-                "The cause is **`{}`** ({}), {}. It beats the runner-up by {:.1} in ΔBIC and leaves no significant \
-                 discrepancy (residual tests below).\n",
+                "The cause is **`{}`** ({}), {}. It beats the runner-up the data do not contradict by {:.1} in \
+                 ΔBIC and leaves no significant discrepancy (residual tests below).\n",
                 c.mechanism,
                 c.variant,
                 fmt_params(c),
-                d.candidates.get(1).map_or(f64::INFINITY, |r| r.score - c.score)
+                d.candidates
+                    .iter()
+                    .filter(|r| r.mechanism != c.mechanism && !d.rejected.iter().any(|x| x.mechanism == r.mechanism))
+                    .map(|r| r.score - c.score)
+                    .next()
+                    .unwrap_or(f64::INFINITY)
             );
         }
         (Verdict::Ambiguous, Some(c)) => {

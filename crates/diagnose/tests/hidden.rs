@@ -117,7 +117,14 @@ fn fill_case(hidden: Extensions, seed: u64) {
 fn shift_case(hidden: Extensions, seed: u64) {
     let d = run(hidden.clone(), seed);
     let name = hidden.active()[0];
-    assert!(matches!(d.verdict, Verdict::CauseFound | Verdict::Ambiguous), "verdict {:?}", d.verdict);
+    assert!(
+        matches!(d.verdict, Verdict::CauseFound | Verdict::Ambiguous),
+        "verdict {:?}, unexplained along {:?}; candidates {:?}; under the best: {:?}",
+        d.verdict,
+        d.unexplained,
+        d.candidates.iter().map(|c| (c.mechanism, c.score)).collect::<Vec<_>>(),
+        d.residual.iter().map(|r| (r.dimension, r.p_value)).collect::<Vec<_>>()
+    );
     let named: Vec<_> = d.cause.iter().chain(d.alternatives.iter()).collect();
     let c = named.iter().find(|c| c.mechanism == name).unwrap_or_else(|| panic!("{name} not among {named:?}"));
     let (s, _) = setup();

@@ -625,6 +625,19 @@ impl SeedFillingConfig {
         Ok(())
     }
 
+    /// Mass of a billet of the mean diameter (kg): the union of its spheres (a straight row of
+    /// [`SeedFillingConfig::effective_billets`]) at the billet density of
+    /// [`SeedFillingConfig::effective_materials`]. A bend does not change it.
+    pub fn mean_billet_mass_kg(&self) -> Real {
+        let b = self.effective_billets();
+        let rho = self.effective_materials().billet.density_kg_m3;
+        if b.spheres <= 1 {
+            let r = 0.5 * b.diameter_mean_m;
+            return 4.0 / 3.0 * std::f64::consts::PI * r * r * r * rho;
+        }
+        canetwin_dem::dynamics::ClumpTemplate::row(b.spheres as usize, b.diameter_mean_m, b.length_m, rho, 96).mass_kg
+    }
+
     /// `[billets]` with `[extensions.billet_shape]`'s overrides: `length_m` and `diameter_mean_m` (m)
     /// replace the configured values when > 0. When the new mean diameter lies outside
     /// [`diameter_min_m`, `diameter_max_m`], both bounds are widened symmetrically by the shift of the mean

@@ -8,6 +8,7 @@
 //! iceoryx2. SI units throughout.
 
 pub mod bar_phase;
+pub mod carried_load;
 pub mod chain;
 pub mod config;
 pub mod counter;

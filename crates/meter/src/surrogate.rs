@@ -320,6 +320,13 @@ impl FillModel {
         4 + ((1.0 - u_tail).ln() / q.ln()).floor().max(0.0) as u32
     }
 
+    /// The expected count (billets) under an extension's [`Shift`]: the categories 0–3 at their value and
+    /// 4+ at 4 + `tail_mean` (the mean of the geometric tail [`FillModel::draw_count`] draws).
+    pub fn expected_count_shifted(&self, x: &FillInputs, shift: Shift, tail_mean: f64) -> f64 {
+        let p = self.probabilities_shifted(x, shift);
+        p[1] + 2.0 * p[2] + 3.0 * p[3] + (4.0 + tail_mean.max(0.0)) * p[4]
+    }
+
     /// Log-likelihood of `data` (inputs, observed count).
     pub fn log_likelihood(&self, data: &[(FillInputs, u32)]) -> f64 {
         data.iter().map(|(x, c)| self.probabilities(x)[(*c).min(4) as usize].max(1e-300).ln()).sum()
@@ -591,7 +598,10 @@ fn bfgs(x: &mut [f64], f: impl Fn(&[f64]) -> (f64, Vec<f64>), max_iter: usize) -
 /// F = c₀ + c₁ f + c₂ f² + c₃ a + c₄ a² + c₅ a f (the steep chain's bars push through the bed, the flat
 /// one's carry it: 7 N on average over the angles against 1 N at 117° with ~80 billets), one surface for
 /// a draining box and one for a fed box, each fitted by least squares to the DEM's 0.1-s averages while
-/// the chain runs. About it the load fluctuates (billets caught, dragged and released by
+/// the chain runs. Files calibrated since carry a model of the load in what the bars carry instead
+/// ([`crate::carried_load`]), which takes precedence: the surfaces miss the fed runs' load by up to 3×
+/// (0.34 N at 117° with 60 billets where the runs have 1.14 N) and are negative above 140 billets at 117°.
+/// About it the load fluctuates (billets caught, dragged and released by
 /// the bars): [`LoadFluctuation`], fitted to the same averages. The drive sees both as load.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -617,6 +627,17 @@ pub struct BarForceModel {
     /// drive's pressure.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub phase_by_design: Vec<crate::bar_phase::PhasePoint>,
+    /// The mean load in the carried count, the level, the speed and the feed at each design angle
+    /// ([`crate::carried_load`]; absent in files calibrated before it: the surfaces above).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub carried: Vec<crate::carried_load::CarriedLoad>,
+    /// Counted bars the carried count is the mean over (the chain's bars; 0 without `carried`).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub carried_bars: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 /// The load fluctuation at one design angle.
@@ -770,6 +791,13 @@ impl BarForceModel {
         load_surface(&self.coefficients, box_remaining, angle_deg)
     }
 
+    /// The mean bar force (N, never negative) at `x`: the carried-load model where the file has one,
+    /// else the surface of the box level ([`BarForceModel::force_fed_n`]).
+    pub fn mean_n(&self, x: &crate::carried_load::LoadInputs) -> f64 {
+        crate::carried_load::load_at(&self.carried, x)
+            .unwrap_or_else(|| self.force_fed_n(x.box_remaining, x.angle_deg, x.fed))
+    }
+
     /// Mean bar force (N) with `box_remaining` billets in the box, fed or draining, at `angle_deg`; never
     /// negative.
     pub fn force_fed_n(&self, box_remaining: f64, angle_deg: f64, fed: bool) -> f64 {
@@ -815,6 +843,8 @@ impl BarForceModel {
             fluctuation: LoadFluctuation::default(),
             fluctuation_by_angle: Vec::new(),
             phase_by_design: Vec::new(),
+            carried: Vec::new(),
+            carried_bars: 0,
         }
     }
 }
@@ -1354,6 +1384,8 @@ mod tests {
                 fluctuation: LoadFluctuation::default(),
                 fluctuation_by_angle: Vec::new(),
                 phase_by_design: Vec::new(),
+                carried: Vec::new(),
+                carried_bars: 0,
             },
             design: vec![DesignPoint { angle_deg: 117.0, rpm: 90.0, seeds: vec![1, 2], bars: 170, feed_level: None }],
             fit: FitReport { bars: 170, log_likelihood: -200.0, log_likelihood_without_prev: -210.0, iterations: 30 },

@@ -7,13 +7,16 @@
 //! billets left, the previous bar's count and whether the feed tops the box up ([`FedLatch`]), and takes
 //! them out of the box; they leave over the top sprocket when the bar gets there. A feed (the meter's
 //! `[feed]`: rate or level) refills the box. The bars' load on the drive is the calibrated mean force for
-//! the box level, the chain angle and the feed, times its calibrated periodic part with the bars' passing
+//! what the bars carry (the mean count of the last loop of counted bars, each billet weighed by its mass
+//! against the calibrated billet's), the box level, the chain's speed, the angle and the feed
+//! ([`canetwin_meter::carried_load`]; the box level alone in a file calibrated before it), times its calibrated periodic part with the bars' passing
 //! at that angle and the chain's speed ([`canetwin_meter::bar_phase`]), plus the calibrated fluctuation at that angle about it (a slow Ornstein–Uhlenbeck part and a fast white part, drawn from their own random stream so
 //! that the counts' draws do not depend on them) while the chain runs. The fluctuation is not clipped at
 //! zero (that would raise the mean): a bar pushed along by the billets is a negative load for an instant.
 
 use crate::meter::{MeterEvents, MeterModel};
 use canetwin_meter::bar_phase::PhaseBySpeed;
+use canetwin_meter::carried_load::LoadInputs;
 use canetwin_meter::chain::ChainState;
 use canetwin_meter::config::{FeedMode, SeedFillingConfig};
 use canetwin_meter::counter::{FillCounter, FillEvent};
@@ -57,6 +60,10 @@ pub struct SurrogateMeter {
     load_x: f64,
     load_rng: ChaCha8Rng,
     baseline: Baseline,
+    /// Counts of the last loop of counted bars (the carried-load model's window).
+    carried: VecDeque<u32>,
+    /// A billet's mass over the baseline billet's.
+    mass_ratio: f64,
 }
 
 impl SurrogateMeter {
@@ -70,6 +77,11 @@ impl SurrogateMeter {
         let to_top_m = top - device.counting_s_m;
         let fluctuation = model.bar_force.fluctuation_at(config.chain.angle_deg);
         let phase = PhaseBySpeed::at_angle(&model.bar_force.phase_by_design, config.chain.angle_deg);
+        let mass_ratio = {
+            let mut base = config.clone();
+            base.extensions = Default::default();
+            config.mean_billet_mass_kg() / base.mean_billet_mass_kg()
+        };
         Ok(Self {
             rng: ChaCha8Rng::seed_from_u64(config.simulation.seed ^ 0x5u64.rotate_left(60)),
             model,
@@ -93,6 +105,8 @@ impl SurrogateMeter {
             load_x: 0.0,
             load_rng: ChaCha8Rng::seed_from_u64(config.simulation.seed ^ 0x10adu64.rotate_left(48)),
             baseline: Baseline::of(config),
+            carried: VecDeque::new(),
+            mass_ratio,
         })
     }
 
@@ -119,6 +133,35 @@ impl SurrogateMeter {
         };
         self.box_remaining += add;
         self.feed_tokens -= add;
+    }
+}
+
+impl SurrogateMeter {
+    /// The bars' mean load (N) now: for the mean count of the last loop of counted bars (before the first,
+    /// the count the model expects of the next bar).
+    fn mean_load_n(&self, speed_mps: f64) -> f64 {
+        let rpm = self.rpm(speed_mps);
+        let carried = if self.carried.is_empty() {
+            let x = FillInputs {
+                angle_deg: self.config.chain.angle_deg,
+                rpm,
+                box_remaining: self.box_remaining.floor(),
+                prev_count: self.prev_count,
+                fed: self.fed.is_on(),
+            };
+            let shift = self.model.extensions.shift(&self.config.extensions, 0, x.angle_deg, rpm, &self.baseline);
+            self.model.model.expected_count_shifted(&x, shift, self.model.tail_mean)
+        } else {
+            self.carried.iter().map(|&c| f64::from(c)).sum::<f64>() / self.carried.len() as f64
+        };
+        self.model.bar_force.mean_n(&LoadInputs {
+            angle_deg: self.config.chain.angle_deg,
+            rpm,
+            box_remaining: self.box_remaining,
+            fed: self.fed.is_on(),
+            carried,
+            mass_ratio: self.mass_ratio,
+        })
     }
 }
 
@@ -158,6 +201,10 @@ impl MeterModel for SurrogateMeter {
                 events.fills.push(e);
             }
             self.prev_count = Some(count);
+            self.carried.push_back(count);
+            if self.carried.len() > self.model.bar_force.carried_bars.max(1) {
+                self.carried.pop_front();
+            }
             self.box_remaining -= count as f64;
             let at = before.travel_m + frac * (chain.travel_m - before.travel_m) + self.to_top_m;
             self.in_transit.push_back((at, count));
@@ -192,9 +239,7 @@ impl MeterModel for SurrogateMeter {
                 let phi = self.device.bar_arc_m(0, chain.travel_m) / self.device.bar_spacing_m;
                 p.factor(phi, self.rpm(chain.speed_mps))
             });
-            self.model.bar_force.force_fed_n(self.box_remaining, self.config.chain.angle_deg, self.fed.is_on())
-                * periodic
-                + fluctuation
+            self.mean_load_n(chain.speed_mps) * periodic + fluctuation
         } else {
             0.0
         };
