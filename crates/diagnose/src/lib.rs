@@ -46,6 +46,10 @@ use serde::Serialize;
 pub const FAMILY_ALPHA: f64 = 0.05;
 /// ΔBIC a cause needs to be named (strong evidence on Kass and Raftery's scale).
 pub const STRONG_BIC: f64 = -6.0;
+/// How far (ΔBIC) behind the best a candidate may be and still be checked when better ones are
+/// contradicted by the data ([`Diagnosis::rejected`]).
+pub const CHECK_BIC: f64 = 10.0;
+
 /// Runner-up within this ΔBIC of the best: `ambiguous` (`spec/diagnosis.md`).
 pub const AMBIGUOUS_BIC: f64 = 2.0;
 /// The dimensions of the counts themselves (the rest are the drive's and the Hall sensor's).
@@ -410,22 +414,28 @@ pub fn diagnose_trial(
         d.unexplained = significant;
         return Ok(d);
     };
-    // The residual check, for the best and every other mechanism within ΔBIC 2 of it: the counts under
-    // the fitted extension, the drive and sensor data against runs of the extended twin itself. A
-    // candidate that leaves a significant discrepancy unexplained is contradicted by the data; the others
-    // stand (the counts alone may not tell a box vibration from a billet length, but the load they put on
-    // the drive, and with it the Hall jitter, can).
-    let mut close: Vec<Candidate> = vec![best.clone()];
-    close.extend(
-        candidates
-            .iter()
-            .skip(1)
-            .filter(|c| c.mechanism != best.mechanism && c.score - best.score < AMBIGUOUS_BIC)
-            .cloned(),
-    );
+    // The residual check: the counts under a candidate's fitted extension, the drive and sensor data
+    // against runs of the extended twin itself. A candidate that leaves a significant discrepancy
+    // unexplained is contradicted by the data and set aside (the counts alone may not tell a box vibration
+    // from a billet length, but the load they put on the drive, and with it the Hall jitter, can). The
+    // mechanisms are checked in the order of their scores, within ΔBIC CHECK_BIC of the best, until one
+    // stands, and then those within ΔBIC 2 of it.
+    let mut window: Vec<Candidate> = Vec::new();
+    for c in candidates.iter().filter(|c| c.score < STRONG_BIC && c.score - best.score < CHECK_BIC) {
+        if !window.iter().any(|w| w.mechanism == c.mechanism) {
+            window.push(c.clone());
+        }
+    }
     let mut checked: Vec<(Candidate, Vec<Discrepancy>, Vec<&'static str>)> = Vec::new();
-    for c in close {
+    let mut first_standing: Option<f64> = None;
+    for c in window {
+        if first_standing.is_some_and(|f| c.score - f >= AMBIGUOUS_BIC) {
+            break;
+        }
         let (residual, left) = residual_check(setup, surrogate, &obs, &view, opts, &d, &significant, &c)?;
+        if left.is_empty() && first_standing.is_none() {
+            first_standing = Some(c.score);
+        }
         checked.push((c, residual, left));
     }
     let standing: Vec<usize> = (0..checked.len()).filter(|&i| checked[i].2.is_empty()).collect();
