@@ -65,15 +65,16 @@ pub struct CarriedLoad {
 }
 
 impl CarriedLoad {
-    /// The mean load (N) at `x` (may be negative: the caller clamps).
+    /// The mean load (N) at `x`, the carried count weighed by `x.mass_ratio` (may be negative: [`load_at`]
+    /// clamps).
     pub fn at(&self, x: &LoadInputs) -> f64 {
-        terms(x, 1.0).iter().zip(&self.coefficients).map(|(t, c)| t * c).sum()
+        terms(x).iter().zip(&self.coefficients).map(|(t, c)| t * c).sum()
     }
 }
 
-/// The model's terms at `x`, the carried count scaled by `mass_ratio`.
-fn terms(x: &LoadInputs, mass_ratio: f64) -> [f64; 5] {
-    [1.0, x.carried * mass_ratio, x.box_remaining / 200.0, x.rpm / RPM_REF - 1.0, if x.fed { 1.0 } else { 0.0 }]
+/// The model's terms at `x`, the carried count scaled by its mass ratio.
+fn terms(x: &LoadInputs) -> [f64; 5] {
+    [1.0, x.carried * x.mass_ratio, x.box_remaining / 200.0, x.rpm / RPM_REF - 1.0, if x.fed { 1.0 } else { 0.0 }]
 }
 
 /// Fits one model per angle of `samples` (by increasing angle): least squares over each angle's samples
@@ -92,7 +93,7 @@ pub fn fit(samples: &[LoadSample]) -> Vec<CarriedLoad> {
         f.sort_by(f64::total_cmp);
         let cut = f[((1.0 - SPIKE_SHARE) * (f.len() - 1) as f64).round() as usize];
         v.retain(|s| s.force_n <= cut);
-        let rows: Vec<[f64; 5]> = v.iter().map(|s| terms(&s.inputs, 1.0)).collect();
+        let rows: Vec<[f64; 5]> = v.iter().map(|s| terms(&s.inputs)).collect();
         // The terms that vary over the samples (the constant always).
         let used: Vec<usize> =
             (0..5).filter(|&j| j == 0 || rows.iter().any(|r| (r[j] - rows[0][j]).abs() > 1e-12)).collect();
@@ -143,16 +144,15 @@ fn correlation(a: &[f64], b: &[f64]) -> f64 {
 /// `None` without models.
 pub fn load_at(models: &[CarriedLoad], x: &LoadInputs) -> Option<f64> {
     let (first, last) = (models.first()?, models.last()?);
-    let at = |m: &CarriedLoad| terms(x, x.mass_ratio).iter().zip(&m.coefficients).map(|(t, c)| t * c).sum::<f64>();
     let f = if x.angle_deg <= first.angle_deg {
-        at(first)
+        first.at(x)
     } else if x.angle_deg >= last.angle_deg {
-        at(last)
+        last.at(x)
     } else {
         let k = models.iter().position(|m| m.angle_deg > x.angle_deg).unwrap_or(models.len() - 1);
         let (a, b) = (&models[k - 1], &models[k]);
         let w = (x.angle_deg - a.angle_deg) / (b.angle_deg - a.angle_deg);
-        at(a) + w * (at(b) - at(a))
+        a.at(x) + w * (b.at(x) - a.at(x))
     };
     Some(f.max(0.0))
 }
