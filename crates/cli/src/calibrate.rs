@@ -233,9 +233,8 @@ pub fn fed_design_run(
 }
 
 /// One calibration run's result: (angle (degrees), rpm, seed, feed level), its bars, its 0.1-s load
-/// samples, whether it was reused, its load by chain phase.
-/// A calibration run: (angle, rpm, seed, feed level), its bars, its load samples (billets in the box,
-/// force), whether it was reused, its load by chain phase, and its counted bars' (time (s), count).
+/// samples (billets in the box, force (N)), whether it was reused, its load by chain phase, and its
+/// counted bars' (time (s), count).
 type RunResult =
     ((f64, f64, u64, Option<u32>), Vec<(FillInputs, u32)>, Vec<(f64, f64)>, bool, Vec<PhaseSample>, Vec<(f64, u32)>);
 
@@ -250,7 +249,7 @@ fn load_sample_time(chain_start_s: f64, k: usize) -> f64 {
 /// A run's load samples with what the carried-load model conditions on (`fed`: each sample's feed,
 /// `bars`: the counted bars over which the carried count is averaged); the samples before the first
 /// counted bar are left out.
-fn load_samples(r: &RunResult, fed: &[bool], chain_start_s: f64, bars: usize) -> Vec<(usize, LoadSample)> {
+fn load_samples(r: &RunResult, fed: &[bool], chain_start_s: f64, bars: usize) -> Vec<LoadSample> {
     let ((angle, rpm, ..), _, force, _, _, counted) = r;
     let times: Vec<f64> = (0..force.len()).map(|k| load_sample_time(chain_start_s, k)).collect();
     let carried = carried_counts(counted, &times, bars);
@@ -258,11 +257,10 @@ fn load_samples(r: &RunResult, fed: &[bool], chain_start_s: f64, bars: usize) ->
         .iter()
         .zip(fed)
         .zip(carried)
-        .enumerate()
-        .filter_map(|(k, ((&(n, f), &fed), c))| {
+        .filter_map(|((&(n, f), &fed), c)| {
             let inputs =
                 LoadInputs { angle_deg: *angle, rpm: *rpm, box_remaining: n, fed, carried: c?, mass_ratio: 1.0 };
-            Some((k, LoadSample { inputs, force_n: f }))
+            Some(LoadSample { inputs, force_n: f })
         })
         .collect()
 }
@@ -310,8 +308,10 @@ fn refit_fluctuation(
                     return 0.0;
                 }
                 let carried = carried_counts(counted, &[time_of(p.bin)], model.carried_bars)[0];
+                // Before the first counted bar, the level's surface; `mean_n` falls back to it too in a
+                // model without the carried load.
                 match carried {
-                    Some(carried) if !model.carried.is_empty() => {
+                    Some(carried) => {
                         let x = LoadInputs {
                             angle_deg: *angle,
                             rpm: *rpm,
@@ -544,13 +544,13 @@ fn calibrate(a: &Args, base: &canetwin_meter::config::Loaded<SeedFillingConfig>)
     // The mean load in what the bars carry, and the residuals about it (from each run's first counted bar).
     let start = base.config.chain.start_s;
     let bars = base.config.chain.rake_bars as usize;
-    let samples: Vec<Vec<(usize, LoadSample)>> =
+    let samples: Vec<Vec<LoadSample>> =
         results.iter().zip(&fed_flags).map(|(r, fl)| load_samples(r, fl, start, bars)).collect();
-    let all: Vec<LoadSample> = samples.iter().flat_map(|v| v.iter().map(|x| x.1)).collect();
+    let all: Vec<LoadSample> = samples.iter().flatten().copied().collect();
     bar_force.carried = canetwin_meter::carried_load::fit(&all);
     bar_force.carried_bars = if bar_force.carried.is_empty() { 0 } else { bars };
     let residuals: Vec<Vec<f64>> =
-        samples.iter().map(|v| v.iter().map(|(_, s)| s.force_n - bar_force.mean_n(&s.inputs)).collect()).collect();
+        samples.iter().map(|v| v.iter().map(|s| s.force_n - bar_force.mean_n(&s.inputs)).collect()).collect();
     let window = canetwin_meter::filling::SERIES_EVERY_S;
     bar_force.fluctuation = LoadFluctuation::fit(&residuals, window);
     let mut angles: Vec<f64> = results.iter().map(|r| r.0.0).collect();
