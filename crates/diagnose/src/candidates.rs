@@ -3,7 +3,7 @@
 
 use crate::data::{Bar, Observed};
 use crate::fill::{FillContext, log_likelihood};
-use crate::signals::{HallStats, Spectrum, hall_log_likelihood, hall_stats, leakage_estimate};
+use crate::signals::{HallStats, Spectrum, hall_log_likelihood, hall_stats, leakage_estimate, pressure_level};
 use crate::sim::Reference;
 use canetwin_meter::extensions::{
     BilletShape, BoxVibration, ChainVibration, DefectiveRakeBar, Extensions, G, HallDoublePulse, HallMissingMagnet,
@@ -32,6 +32,8 @@ pub struct View {
     pub leakage: Option<(f64, f64, usize)>,
     /// Mean wheel speed (rpm).
     pub rpm: f64,
+    /// The pressure's level (Pa), its standard error (Pa), blocks ([`crate::signals::pressure_level`]).
+    pub level: Option<(f64, f64, usize)>,
 }
 
 impl View {
@@ -50,7 +52,8 @@ impl View {
         }
         let spectrum = o.drive.as_ref().map(|d| Spectrum::welch(&d.pressure_pa, d.dt_s)).filter(|s| s.segments > 0);
         let leakage = o.drive.as_ref().map(|d| leakage_estimate(d, hydraulics.0, hydraulics.1)).filter(|l| l.2 >= 3);
-        Self { hall: hall_stats(&o), spectrum, leakage, rpm: o.mean_rpm(), bars: o.bars }
+        let level = o.drive.as_ref().and_then(pressure_level);
+        Self { hall: hall_stats(&o), spectrum, leakage, level, rpm: o.mean_rpm(), bars: o.bars }
     }
 
     /// Observations the likelihood counts (bars, Hall intervals, drive blocks), for BIC's ln n.

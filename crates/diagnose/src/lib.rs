@@ -10,7 +10,8 @@
 //!    is known. Each counted bar's count distribution is the surrogate's, conditioned on that bar's own inputs
 //!    (speed, billets in the box, the previous count), so the fill tests are exact; the drive and sensor
 //!    tests compare with the baseline runs. Dimensions: `totals`, `bar_index`, `time`, `sprocket_phase`,
-//!    `hall_intervals`, `drive_spectrum`, `speed_vs_load` (and `conditions` for condition tables). Each test's
+//!    `hall_intervals`, `drive_spectrum`, `speed_vs_load`, `load_level` (the pressure's level: the load of what
+//!    the bars carry; an addition to the spec's list) and `conditions` for condition tables. Each test's
 //!    level is the family's 5 % split over the dimensions tested (Bonferroni).
 //! 2. **Candidates.** Every catalogue mechanism ([`canetwin_meter::extensions::MECHANISMS`]) is fitted by
 //!    maximum likelihood (the fill-related ones through the effects calibrated from DEM runs with the
@@ -52,6 +53,21 @@ pub const CHECK_BIC: f64 = 10.0;
 
 /// Runner-up within this ΔBIC of the best: `ambiguous` (`spec/diagnosis.md`).
 pub const AMBIGUOUS_BIC: f64 = 2.0;
+/// The dimension of the pressure's level ([`signals::pressure_level`]): the load the bars put on the drive,
+/// which follows what they carry and each billet's mass, so that a shorter billet and a vibration that fill
+/// the bars alike load the drive differently.
+pub const LOAD_LEVEL: &str = "load_level";
+
+/// The model's own uncertainty in the pressure's level (Pa), added in quadrature to the sampling errors: the
+/// root mean square of the difference between the DEM truths' levels (`tools/dem-truth`: none, a defective
+/// bar, a box vibration, 40-mm billets, a lower steel friction; 117°, fed to 80, 150 s) and the
+/// surrogate's with the true mechanism (4 seeds each) is 0.98 kPa, the surrogate lower by 0.2–1.3 kPa.
+pub const LEVEL_TOLERANCE_PA: f64 = 1000.0;
+
+/// The mechanisms that change how the bars fill (the surrogate's calibrated fill effects).
+pub const FILL_MECHANISMS: [&str; 5] =
+    ["chain_vibration", "box_vibration", "defective_rake_bar", "billet_shape", "material_parameters"];
+
 /// The dimensions of the counts themselves (the rest are the drive's and the Hall sensor's).
 pub const FILL_DIMENSIONS: [&str; 4] = ["totals", "bar_index", "time", "sprocket_phase"];
 /// Seed of the `time` test's parametric bootstrap (fixed: the same data give the same p-value).
@@ -287,6 +303,17 @@ fn tests(
         let z2 = (c - predicted).powi(2) / (se * se + sd0 * sd0 + (0.05 * c0).powi(2) + 1e-40);
         dims.push(Discrepancy::new("speed_vs_load", z2, 1, 1.0));
     }
+    if let (Some((x, se, _)), Some((m, sd))) = (view.level, r.level) {
+        // The pressure's level: what the bars carry, each billet by its mass. A run's sampling error is the
+        // data's own (its blocks) or the reference runs' spread, whichever is larger (the bed's jams move a
+        // run's level more than its blocks show), for the data and the runs' mean alike; Student's t on the
+        // runs' degrees of freedom where their spread sets it.
+        let per_run = (sd * sd).max(se * se);
+        let var = per_run * (1.0 + 1.0 / r.runs.max(1) as f64) + LEVEL_TOLERANCE_PA * LEVEL_TOLERANCE_PA;
+        let z = (x - m) / var.sqrt().max(1e-9);
+        let df = if sd > se && r.runs >= 2 { (r.runs - 1) as f64 } else { f64::INFINITY };
+        dims.push(Discrepancy::with_p(LOAD_LEVEL, z * z, 1, (2.0 * t_sf(z.abs(), df)).min(1.0), 1.0));
+    }
     let alpha = FAMILY_ALPHA / dims.len().max(1) as f64;
     for d in &mut dims {
         d.significant = d.p_value < alpha;
@@ -311,11 +338,13 @@ pub fn t_sf(t: f64, df: f64) -> f64 {
 /// drive does with it: a shaken chain also shakes the Hall intervals and the valve's flow).
 pub fn signature(mechanism: &str) -> &'static [&'static str] {
     match mechanism {
-        "chain_vibration" => &["totals", "sprocket_phase", "drive_spectrum", "hall_intervals", "speed_vs_load"],
+        "chain_vibration" => {
+            &["totals", "sprocket_phase", "drive_spectrum", "hall_intervals", "speed_vs_load", "load_level"]
+        }
         "box_vibration" | "billet_shape" | "material_parameters" => &["totals"],
         "defective_rake_bar" => &["bar_index", "totals", "sprocket_phase"],
         "hall_missing_magnet" | "hall_double_pulse" => &["hall_intervals", "drive_spectrum"],
-        "motor_leakage" => &["speed_vs_load", "drive_spectrum"],
+        "motor_leakage" => &["speed_vs_load", "drive_spectrum", "load_level"],
         _ => &[],
     }
 }
@@ -515,6 +544,18 @@ fn residual_check(
         }
     });
     let residual = tests(&ext_model, obs, view, &c.ext, line);
+    // The bars' own lines: a mechanism that changes how the bars fill changes how strongly their passing
+    // loads the drive, which the surrogate's calibrated periodic part does not follow (in the DEM, 40-mm
+    // billets raise the pressure's 4.1-Hz line over its floor 3.3 ×, a 30 % lower steel friction 2 ×). A
+    // line on a harmonic of the bar passing that is not one of the tooth frequency's (a chain's) is
+    // within a fill mechanism's signature.
+    let fill_mechanism = FILL_MECHANISMS.contains(&c.mechanism);
+    let bars_line = |r: &Discrepancy| {
+        r.dimension == "drive_spectrum"
+            && fill_mechanism
+            && r.bar_harmonic
+                .is_some_and(|k| !(k * obs.rake_bars).is_multiple_of(setup.meter.config.chain.links.max(1)))
+    };
     let left = residual
         .iter()
         .filter(|r| {
@@ -522,7 +563,10 @@ fn residual_check(
             let counts = FILL_DIMENSIONS.contains(&r.dimension);
             let before = d.discrepancies.iter().find(|x| x.dimension == r.dimension).map_or(1.0, |x| x.p_value);
             let explained = !counts || -r.p_value.max(1e-300).ln() < 0.5 * -before.max(1e-300).ln();
-            r.significant && significant.contains(&r.dimension) && !(own && explained)
+            // The load's level follows the counts: a candidate that fits them predicts it anew, and a level
+            // the data contradict counts against it even where the baseline's happened to match.
+            let tested = significant.contains(&r.dimension) || r.dimension == LOAD_LEVEL;
+            r.significant && tested && !(own && explained) && !bars_line(r)
         })
         .map(|r| r.dimension)
         .collect();

@@ -23,7 +23,10 @@ pub fn separating_data(a: &str, b: &str) -> String {
         "defective_rake_bar" => "more revolutions (the misses concentrate on one bar index)",
         "hall_missing_magnet" | "hall_double_pulse" => "the Hall edge log (hall.csv)",
         "motor_leakage" => "valve command and pressure at two loads",
-        "billet_shape" => "billet length and bend measurements, or the count histogram at a second angle",
+        "billet_shape" => {
+            "billet length and bend measurements, the count histogram at a second angle, or a longer pressure \
+             log (a billet's mass is in the drive's load level)"
+        }
         "material_parameters" => "an angle-of-repose test, or the Sq at a second chain angle",
         _ => "more data",
     };
@@ -126,6 +129,19 @@ pub fn to_markdown(d: &Diagnosis, trial_name: &str, plots: &[String]) -> String 
             ),
             None => writeln!(s, "The strongest `drive_spectrum` line is at {f:.2} Hz.\n"),
         };
+    }
+    if d.discrepancies.iter().any(|x| x.dimension == crate::LOAD_LEVEL && x.significant)
+        && let (Some((x, _, _)), Some((m, sd))) =
+            (d.observed.drive.as_ref().and_then(crate::signals::pressure_level), d.reference.level)
+    {
+        let _ = writeln!(
+            s,
+            "The pressure's level over steady running is {:.1} kPa, against the baseline runs' {:.1} ± {:.1} kPa: \
+             the bars' load follows what they carry, each billet by its mass.\n",
+            x / 1e3,
+            m / 1e3,
+            sd / 1e3
+        );
     }
     let _ = writeln!(s, "## 2. Which cause\n");
     let _ = writeln!(s, "| mechanism | variant | score (ΔBIC) | parameters |\n|---|---|---|---|");

@@ -214,6 +214,28 @@ impl Spectrum {
     }
 }
 
+/// Length of the blocks the pressure's level is taken over (s): a few decay times of the bars' slow load
+/// fluctuation (0.5–1.3 s in the calibrated surrogate), so that successive block means are nearly
+/// independent.
+pub const LEVEL_BLOCK_S: f64 = 2.0;
+
+/// The load the bars put on the drive, as the line pressure's level over steady running: the median of
+/// its [`LEVEL_BLOCK_S`] block means (Pa), robust to a jammed bed's stall, with its standard error (Pa;
+/// 1.2533 × the blocks' robust standard deviation / √blocks, the median's large-sample error) and the
+/// number of blocks; `None` with fewer than 10 blocks.
+pub fn pressure_level(d: &DriveSeries) -> Option<(f64, f64, usize)> {
+    let block = (LEVEL_BLOCK_S / d.dt_s.max(1e-6)).round().max(1.0) as usize;
+    let mut means: Vec<f64> = d.pressure_pa.chunks_exact(block).map(|c| c.iter().sum::<f64>() / block as f64).collect();
+    let m = means.len();
+    if m < 10 {
+        return None;
+    }
+    let level = median_in_place(&mut means);
+    let mut dev: Vec<f64> = means.iter().map(|x| (x - level).abs()).collect();
+    let sd = 1.4826 * median_in_place(&mut dev);
+    Some((level, 1.2533 * sd / (m as f64).sqrt(), m))
+}
+
 /// The share of the valve's flow the motor does not turn into speed, per pascal: with the valve's flow
 /// u·Q_max and the motor's D_r·ω, the leak (u·Q_max − D_r·ω) = C_eff·p. Estimated in 5-s blocks of steady
 /// running: (C_eff (m³/(s·Pa)), its standard error, blocks).
@@ -245,6 +267,41 @@ pub fn leakage_estimate(d: &DriveSeries, displacement_m3_per_rev: f64, valve_max
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The level is the blocks' median: a jammed bed's stall (a few blocks at 3 × the pressure) moves it by
+    /// less than a block's own spread, where it would move the mean by 6 %; its standard error is the
+    /// median's, 1.2533 σ/√m for m blocks of spread σ (within 15 %: 150 blocks give the MAD's σ to ±8 %).
+    #[test]
+    fn pressure_level_is_the_blocks_median_and_ignores_a_stall() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let dt = 0.01;
+        let per_block = (LEVEL_BLOCK_S / dt) as usize;
+        // 150 blocks whose means scatter by 2 kPa about 416 kPa.
+        let mut p = Vec::new();
+        for _ in 0..150 {
+            let m = 416e3 + 2e3 * rng.sample::<f64, _>(rand_distr::StandardNormal);
+            p.extend(std::iter::repeat_n(m, per_block));
+        }
+        let d = |p: &[f64]| DriveSeries {
+            dt_s: dt,
+            t_s: (0..p.len()).map(|i| i as f64 * dt).collect(),
+            pressure_pa: p.to_vec(),
+            valve: vec![0.5; p.len()],
+            rpm: vec![90.0; p.len()],
+        };
+        let (level, se, m) = pressure_level(&d(&p)).expect("150 blocks");
+        assert_eq!(m, 150);
+        assert!((level - 416e3).abs() < 3.0 * 1.2533 * 2e3 / 150f64.sqrt(), "{level}");
+        assert!((se / (1.2533 * 2e3 / 150f64.sqrt()) - 1.0).abs() < 0.15, "{se}");
+        let mut stalled = p.clone();
+        for x in &mut stalled[40 * per_block..44 * per_block] {
+            *x = 1.2e6;
+        }
+        let (with_stall, _, _) = pressure_level(&d(&stalled)).expect("150 blocks");
+        assert!((with_stall - level).abs() < 2e3, "{with_stall} against {level}");
+        assert!(pressure_level(&d(&p[..9 * per_block])).is_none());
+    }
 
     /// Steady intervals of 55.5 ms with one fault or transient spliced in at index 10.
     fn steady_with(fault: &[f64]) -> Vec<f64> {

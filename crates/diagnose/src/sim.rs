@@ -4,7 +4,7 @@
 
 use crate::DiagnoseError;
 use crate::data::Observed;
-use crate::signals::{HallStats, Spectrum, hall_stats, leakage_estimate};
+use crate::signals::{HallStats, Spectrum, hall_stats, leakage_estimate, pressure_level};
 use canetwin_meter::config::{FeedMode, Loaded, SeedFillingConfig};
 use canetwin_meter::extensions::Extensions;
 use canetwin_trial::Trial;
@@ -91,6 +91,9 @@ pub struct Reference {
     /// Variance over the runs of ln(jitter²) (0 with fewer than 2 runs): the jitter measures the speed's
     /// own wobble under the bed's load as well as the sensor's timing noise, which varies from run to run.
     pub jitter_ln_var: f64,
+    /// The pressure's level ([`pressure_level`], Pa): mean over the runs, and the runs' standard deviation
+    /// (0 with fewer than 2 runs).
+    pub level: Option<(f64, f64)>,
 }
 
 impl Reference {
@@ -114,6 +117,7 @@ impl Reference {
         let mut powers: Vec<Vec<f64>> = Vec::new();
         let mut freqs = Vec::new();
         let mut leaks = Vec::new();
+        let mut levels = Vec::new();
         // The runs are independent (each its own seed): in parallel, reduced in seed order, so the result
         // is the same for any thread count.
         use rayon::prelude::*;
@@ -132,6 +136,7 @@ impl Reference {
                     ratios.push(s.ratios());
                     powers.push(s.power.iter().map(|p| p.max(1e-300).ln()).collect());
                 }
+                levels.extend(pressure_level(d).map(|l| l.0));
                 let (c, _, m) = leakage_estimate(d, disp, qmax);
                 if m >= 3 {
                     leaks.push(c);
@@ -157,15 +162,11 @@ impl Reference {
             let mean_ln_power = (0..freqs.len()).map(|j| powers.iter().map(|r| r[j]).sum::<f64>() / k).collect();
             RefSpectrum { freqs_hz: freqs.clone(), mean_ln, sd_ln, mean_ln_power }
         });
-        let leakage = (!leaks.is_empty()).then(|| {
-            let m = leaks.iter().sum::<f64>() / leaks.len() as f64;
-            let sd = if leaks.len() > 1 {
-                (leaks.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (leaks.len() - 1) as f64).sqrt()
-            } else {
-                0.0
-            };
-            (m, sd)
-        });
+        let mean_sd = |v: &[f64]| {
+            (!v.is_empty()).then(|| (v.iter().sum::<f64>() / v.len() as f64, canetwin_meter::stats::sample_sd(v)))
+        };
+        let leakage = mean_sd(&leaks);
+        let level = mean_sd(&levels);
         Ok(Self {
             runs,
             long_rate: (long as f64 + 0.5) / (intervals as f64 + 1.0),
@@ -178,6 +179,7 @@ impl Reference {
                 let l: Vec<f64> = jit.iter().filter(|j| **j > 0.0).map(|j| (j * j).ln()).collect();
                 if l.len() < 2 { 0.0 } else { canetwin_meter::stats::sample_sd(&l).powi(2) }
             },
+            level,
         })
     }
 

@@ -102,6 +102,27 @@ fn a_drift_outside_the_catalogue_is_unexplained() {
     assert!(d.unexplained.contains(&"time"), "{:?}", d.unexplained);
 }
 
+/// A drive that needs more pressure than the twin's for the same bars (a stiffer chain, a pressure sensor's
+/// offset): 6 kPa on every pressure sample, 1.5 % of the level and 6 × the model's tolerance. No catalogue
+/// mechanism moves the level without moving the counts, so `diagnose` must say `unexplained_discrepancy`
+/// along `load_level`.
+#[test]
+fn a_pressure_offset_is_unexplained_along_load_level() {
+    let (s, f) = setup();
+    let mut trial = truth_trial(&s, &Extensions::default(), &TruthRun { seed: 16, ..TruthRun::default() }).unwrap();
+    for r in trial.drive.as_mut().unwrap() {
+        if let Some(p) = &mut r.pressure_pa
+            && *p > 0.0
+        {
+            *p += 6e3;
+        }
+    }
+    let d = diagnose_trial(&trial, &s, &f, &Options::default()).unwrap();
+    eprintln!("{:?} {:?} {:?}", d.verdict, d.unexplained, d.cause.as_ref().map(|c| c.mechanism));
+    assert_eq!(d.verdict, Verdict::UnexplainedDiscrepancy, "{:?}", d.discrepancies);
+    assert_eq!(d.unexplained, vec![canetwin_diagnose::LOAD_LEVEL], "{:?}", d.discrepancies);
+}
+
 fn fill_case(hidden: Extensions, seed: u64) {
     let d = run(hidden.clone(), seed);
     let c = found(&d, hidden.active()[0]);

@@ -10,7 +10,7 @@
 //! what the bars carry (the mean count of the last loop of counted bars, each billet weighed by its mass
 //! against the calibrated billet's), the box level, the chain's speed, the angle and the feed
 //! ([`canetwin_meter::carried_load`]; the box level alone in a file calibrated before it), times its calibrated periodic part with the bars' passing
-//! at that angle and the chain's speed ([`canetwin_meter::bar_phase`]), plus the calibrated fluctuation at that angle about it (a slow Ornstein–Uhlenbeck part and a fast white part, drawn from their own random stream so
+//! at that angle and the chain's speed ([`canetwin_meter::bar_phase`]), plus the calibrated fluctuation at that angle about it, scaled by the billet's mass against the calibrated billet's (a slow Ornstein–Uhlenbeck part and a fast white part, drawn from their own random stream so
 //! that the counts' draws do not depend on them) while the chain runs. The fluctuation is not clipped at
 //! zero (that would raise the mean): a bar pushed along by the billets is a negative load for an instant.
 
@@ -239,7 +239,9 @@ impl MeterModel for SurrogateMeter {
                 let phi = self.device.bar_arc_m(0, chain.travel_m) / self.device.bar_spacing_m;
                 p.factor(phi, self.rpm(chain.speed_mps))
             });
-            self.mean_load_n(chain.speed_mps) * periodic + fluctuation
+            // The fluctuation is of billets' forces on the bar: it scales with a billet's mass, as the DEM's
+            // does (40-mm billets: its spread 0.82 of the 50-mm ones'; 60-mm: the chatter's intensity 1.6 ×).
+            self.mean_load_n(chain.speed_mps) * periodic + self.mass_ratio * fluctuation
         } else {
             0.0
         };
