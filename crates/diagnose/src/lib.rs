@@ -339,12 +339,12 @@ pub fn t_sf(t: f64, df: f64) -> f64 {
 pub fn signature(mechanism: &str) -> &'static [&'static str] {
     match mechanism {
         "chain_vibration" => {
-            &["totals", "sprocket_phase", "drive_spectrum", "hall_intervals", "speed_vs_load", "load_level"]
+            &["totals", "sprocket_phase", "drive_spectrum", "hall_intervals", "speed_vs_load", LOAD_LEVEL]
         }
         "box_vibration" | "billet_shape" | "material_parameters" => &["totals"],
         "defective_rake_bar" => &["bar_index", "totals", "sprocket_phase"],
         "hall_missing_magnet" | "hall_double_pulse" => &["hall_intervals", "drive_spectrum"],
-        "motor_leakage" => &["speed_vs_load", "drive_spectrum", "load_level"],
+        "motor_leakage" => &["speed_vs_load", "drive_spectrum", LOAD_LEVEL],
         _ => &[],
     }
 }

@@ -6,13 +6,19 @@
 //! the DEM, each counted bar draws its count from the model given the chain angle, the chain speed, the
 //! billets left, the previous bar's count and whether the feed tops the box up ([`FedLatch`]), and takes
 //! them out of the box; they leave over the top sprocket when the bar gets there. A feed (the meter's
-//! `[feed]`: rate or level) refills the box. The bars' load on the drive is the calibrated mean force for
-//! what the bars carry (the mean count of the last loop of counted bars, each billet weighed by its mass
-//! against the calibrated billet's), the box level, the chain's speed, the angle and the feed
-//! ([`canetwin_meter::carried_load`]; the box level alone in a file calibrated before it), times its calibrated periodic part with the bars' passing
-//! at that angle and the chain's speed ([`canetwin_meter::bar_phase`]), plus the calibrated fluctuation at that angle about it, scaled by the billet's mass against the calibrated billet's (a slow Ornstein–Uhlenbeck part and a fast white part, drawn from their own random stream so
-//! that the counts' draws do not depend on them) while the chain runs. The fluctuation is not clipped at
-//! zero (that would raise the mean): a bar pushed along by the billets is a negative load for an instant.
+//! `[feed]`: rate or level) refills the box.
+//!
+//! The bars' load on the drive, while the chain runs, has three parts:
+//! - the calibrated mean force for what the bars carry (the mean count of the last loop of counted bars,
+//!   each billet weighed by its mass against the calibrated billet's), the box level, the chain's speed, the
+//!   angle and the feed ([`canetwin_meter::carried_load`]; the box level alone in a file calibrated before
+//!   it);
+//! - times its calibrated periodic part with the bars' passing at that angle and the chain's speed
+//!   ([`canetwin_meter::bar_phase`]);
+//! - plus the calibrated fluctuation at that angle, scaled by the billet's mass against the calibrated
+//!   billet's: a slow Ornstein–Uhlenbeck part and a fast white part, drawn from their own random stream so
+//!   that the counts' draws do not depend on them. The fluctuation is not clipped at zero (that would raise
+//!   the mean): a bar pushed along by the billets is a negative load for an instant.
 
 use crate::meter::{MeterEvents, MeterModel};
 use canetwin_meter::bar_phase::PhaseBySpeed;
