@@ -388,17 +388,15 @@ pub fn diagnose_trial(
     let candidates = fit_all(&model, &view);
     let not_calibrated: Vec<&'static str> = {
         let e = &surrogate.extensions;
-        [
-            ("chain_vibration", e.chain_vibration.is_none()),
-            ("box_vibration", e.box_vibration.is_none()),
-            ("defective_rake_bar", e.defective_rake_bar.is_none()),
-            ("billet_shape", e.billet_shape.is_none()),
-            ("material_parameters", e.material_parameters.is_none()),
-        ]
-        .into_iter()
-        .filter(|x| x.1)
-        .map(|x| x.0)
-        .collect()
+        // In FILL_MECHANISMS' order.
+        let missing = [
+            e.chain_vibration.is_none(),
+            e.box_vibration.is_none(),
+            e.defective_rake_bar.is_none(),
+            e.billet_shape.is_none(),
+            e.material_parameters.is_none(),
+        ];
+        FILL_MECHANISMS.into_iter().zip(missing).filter(|x| x.1).map(|x| x.0).collect()
     };
     let significant: Vec<&'static str> = discrepancies.iter().filter(|d| d.significant).map(|d| d.dimension).collect();
     let base_probs = model.fill.all_probabilities(&view.bars, &base);
