@@ -150,6 +150,18 @@ impl Spectrum {
         let bins: Vec<usize> = (1..n / 2).filter(|&k| (BAND_HZ.0..=hi).contains(&(k as f64 * df))).collect();
         let win: Vec<f64> =
             (0..n).map(|i| 0.5 - 0.5 * (std::f64::consts::TAU * i as f64 / (n - 1) as f64).cos()).collect();
+        // The direct sum's twiddles, once per call rather than once per segment (a 600-s log at 100 Hz
+        // has 233 segments): the same values, so the same sums bit for bit.
+        let twiddles: Vec<(f64, f64)> = bins
+            .iter()
+            .flat_map(|&k| {
+                let w = std::f64::consts::TAU * k as f64 / n as f64;
+                (0..n).map(move |i| {
+                    let a = w * i as f64;
+                    (a.cos(), a.sin())
+                })
+            })
+            .collect();
         let mut power = vec![0.0; bins.len()];
         let mut segments = 0;
         let mut start = 0;
@@ -160,14 +172,12 @@ impl Spectrum {
             for i in 0..n {
                 seg[i] = (s[i] - mean) * win[i];
             }
-            for (j, &k) in bins.iter().enumerate() {
-                let w = std::f64::consts::TAU * k as f64 / n as f64;
+            for (j, tw) in twiddles.chunks_exact(n).enumerate() {
                 let (mut re, mut im) = (0.0, 0.0);
                 // Goertzel would do; the direct sum is clear and fast enough for ~200 bins.
-                for (i, v) in seg.iter().enumerate() {
-                    let a = w * i as f64;
-                    re += v * a.cos();
-                    im += v * a.sin();
+                for (v, (c, sn)) in seg.iter().zip(tw) {
+                    re += v * c;
+                    im += v * sn;
                 }
                 power[j] += re * re + im * im;
             }

@@ -150,8 +150,10 @@ impl Plant {
         if dt_s > 0.0 && !quiescent {
             let n = (dt_s / MAX_SUBSTEP_S).ceil().max(1.0);
             let h = dt_s / n;
+            // The spool's decay over one sub-step, the same for all of them.
+            let decay = (-h / self.params.valve_time_constant_s()).exp();
             for i in 0..n as usize {
-                self.substep(t_s + i as f64 * h, h, u, chain_force_n);
+                self.substep(t_s + i as f64 * h, h, decay, u, chain_force_n);
             }
         }
         self.update_outputs(chain_force_n);
@@ -163,12 +165,13 @@ impl Plant {
         if u < self.faults.valve_dead_band { 0.0 } else { u }
     }
 
-    fn substep(&mut self, t: f64, h: f64, u: f64, force: f64) {
+    /// One sub-step of `h` (s); `decay` = exp(−h/τ_v), the spool's first-order lag over it.
+    fn substep(&mut self, t: f64, h: f64, decay: f64, u: f64, force: f64) {
         let pr = &self.params;
         let q0 = self.q_v;
         if !self.faults.valve_stuck(t) {
             let target = u * pr.valve_max_flow_m3_s;
-            self.q_v = target + (q0 - target) * (-h / pr.valve_time_constant_s()).exp();
+            self.q_v = target + (q0 - target) * decay;
             // A closing spool's exponential tail ends: below 1e-12 of the full flow it is shut.
             if target == 0.0 && self.q_v < 1e-12 * pr.valve_max_flow_m3_s {
                 self.q_v = 0.0;
