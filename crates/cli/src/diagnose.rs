@@ -31,6 +31,9 @@ pub struct Args {
     /// Baseline runs of the drive and sensor references.
     #[arg(long, default_value_t = 8)]
     runs: usize,
+    /// Runs of the extended twin for each close candidate's check against the drive and sensor data.
+    #[arg(long, default_value_t = 5)]
+    check_runs: usize,
     /// First seed of those runs.
     #[arg(long, default_value_t = 9000)]
     seed: u64,
@@ -56,6 +59,9 @@ pub fn run(a: Args) -> Result<()> {
     if a.runs == 0 {
         bail!("--runs must be at least 1");
     }
+    if a.check_runs == 0 {
+        bail!("--check-runs must be at least 1");
+    }
     let s = setup(a.config.as_deref())?;
     let (surrogate, _) = s.twin.config.surrogate(&s.twin.source)?;
     ensure_dir(&a.out)?;
@@ -71,7 +77,7 @@ pub fn run(a: Args) -> Result<()> {
         eprintln!("diagnosing {} ({} bars) ...", dir.display(), trial.fills.len());
     }
     let t0 = std::time::Instant::now();
-    let d = diagnose_trial(&trial, &s, &surrogate, &Options { runs: a.runs, seed: a.seed })?;
+    let d = diagnose_trial(&trial, &s, &surrogate, &Options { runs: a.runs, check_runs: a.check_runs, seed: a.seed })?;
     let named = matches!(d.verdict, Verdict::CauseFound | Verdict::Ambiguous);
     let ext_file = named.then_some("extension.toml");
     if let (true, Some(c)) = (named, &d.cause) {

@@ -227,6 +227,36 @@ impl Observed {
         self.bars.iter().map(|b| u64::from(b.count)).sum::<u64>() > u64::from(self.billets)
     }
 
+    /// The supply as the counts show it, for a fed trial (the twin's level feed, [`FeedMode::Level`]):
+    /// the level it topped the box up to, and the rate (billets/s) at which it added billets where it
+    /// could not keep up, or None where the data do not show that rate.
+    ///
+    /// Each bar's `box_remaining` is the box before it took its billets, and between two bars only the
+    /// supply changes the box. The level is the most the box held at a bar once it had first come down to
+    /// its median (the billets loaded drained first). Where the box before the next bar is still below that
+    /// level, the supply ran at its full rate all the way between the two bars: the rate is what it added
+    /// over those intervals per second of them, given at least 10 s of them. A box that sits at its level
+    /// (the supply keeps up) shows no rate.
+    ///
+    /// [`FeedMode::Level`]: canetwin_meter::config::FeedMode::Level
+    pub fn feed(&self) -> (f64, Option<f64>) {
+        let median = self.median_box();
+        let Some(first) = self.bars.iter().position(|b| b.box_remaining <= median) else {
+            return (median, None);
+        };
+        let after = &self.bars[first..];
+        let level = after.iter().map(|b| b.box_remaining).fold(median, f64::max);
+        let (mut added, mut dt) = (0.0, 0.0);
+        for w in after.windows(2) {
+            let left = w[0].box_remaining - f64::from(w[0].count);
+            if w[1].box_remaining < level - 0.5 && w[1].t_s > w[0].t_s {
+                added += (w[1].box_remaining - left).max(0.0);
+                dt += w[1].t_s - w[0].t_s;
+            }
+        }
+        (level, (dt >= 10.0).then(|| added / dt))
+    }
+
     /// Median billets in the box over the counted bars.
     pub fn median_box(&self) -> f64 {
         let mut v: Vec<f64> = self.bars.iter().map(|b| b.box_remaining).collect();

@@ -35,13 +35,18 @@ impl Default for TruthRun {
 }
 
 impl TruthRun {
-    /// The run a hidden `mechanism` is tested with: the default, but 600 s for a defective rake bar, whose
-    /// information is in one bar of ten (its height loss to ±25 % needs about 250 of its bars: the
-    /// calibrated effect, −0.93 per cm on the count's linear predictor, gives a standard error near 1.3 mm
-    /// from them).
+    /// The run a hidden `mechanism` is tested with: the default, but 600 s (about 2,400 bars) where the
+    /// information is thin. A defective rake bar's is in one bar of ten: its height loss to ±25 % needs
+    /// about 250 of its bars (the calibrated effect, −1.88 per cm on the count's linear predictor, gives a
+    /// standard error near 0.7 mm from them). A box vibration's, a billet length's and a friction
+    /// coefficient's are in how far the count distribution shifts and how much it widens, which differ
+    /// between the three by a few per cent (`config/surrogate.toml`): a 300-s trial names the hidden one
+    /// of them in 2, 6 and 0 of 10 seeds, a 600-s trial in 3, 8 and 5 (`tools/diagnose-sweep`).
     pub fn for_mechanism(mechanism: &str) -> Self {
         match mechanism {
-            "defective_rake_bar" => Self { duration_s: 600.0, ..Self::default() },
+            "defective_rake_bar" | "box_vibration" | "billet_shape" | "material_parameters" => {
+                Self { duration_s: 600.0, ..Self::default() }
+            }
             _ => Self::default(),
         }
     }
@@ -203,6 +208,35 @@ pub fn recovered(truth: &Extensions, cause: &crate::candidates::Candidate, tol: 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The supply read back from the counts: a box the bars empty faster than the supply tops it up shows
+    /// its level and its rate; a box the supply keeps at its level shows the level alone.
+    #[test]
+    fn the_feed_is_read_back_from_the_box_levels() {
+        use crate::data::Observed;
+        let setup = SimSetup::embedded().unwrap();
+        let (pitch, teeth, magnets) = crate::sim::defaults(&setup);
+        let run = TruthRun { duration_s: 200.0, miscount: 0.0, seed: 5, ..TruthRun::default() };
+        // The baseline takes about 14 billets/s at 117° and 90 rpm: a 30-billet/s supply keeps up.
+        let mut fast = setup.clone();
+        fast.meter.config.feed.rate_per_s = 30.0;
+        let t = truth_trial(&fast, &Extensions::default(), &run).unwrap();
+        let (level, rate) = Observed::from_trial(&t, teeth, pitch, magnets).feed();
+        assert_eq!((level, rate), (80.0, None));
+        // A shaken box fills the bars with more than the 15-billet/s supply of the hidden-effect trials gives.
+        let shaken = Extensions {
+            box_vibration: Some(canetwin_meter::extensions::BoxVibration { amplitude_m: 0.0015, frequency_hz: 20.0 }),
+            ..Extensions::default()
+        };
+        assert!(setup.meter.config.feed.rate_per_s <= 15.0);
+        let trial = truth_trial(&setup, &shaken, &run).unwrap();
+        let obs = Observed::from_trial(&trial, teeth, pitch, magnets);
+        let (level, rate) = obs.feed();
+        // The box may never come back up to 80 once it sank: the level seen is the most it held since.
+        assert!(level <= 80.0 && level > obs.median_box() + 5.0, "{level}, median {}", obs.median_box());
+        let rate = rate.expect("the box sat below its level");
+        assert!((rate - 15.0).abs() < 0.05 * 15.0, "{rate}");
+    }
 
     /// The hidden billet length is drawn about the default configuration's length, 5–10 mm from it.
     #[test]

@@ -68,6 +68,10 @@ pub const LEVEL_TOLERANCE_PA: f64 = 1000.0;
 pub const FILL_MECHANISMS: [&str; 5] =
     ["chain_vibration", "box_vibration", "defective_rake_bar", "billet_shape", "material_parameters"];
 
+/// The fill mechanisms that act on the fill alone: in the twin the drive and the Hall sensor see them only
+/// through what the bars carry (a chain vibration also shakes the chain, and with it the drive).
+pub const FILL_ONLY: [&str; 4] = ["box_vibration", "defective_rake_bar", "billet_shape", "material_parameters"];
+
 /// The dimensions of the counts themselves (the rest are the drive's and the Hall sensor's).
 pub const FILL_DIMENSIONS: [&str; 4] = ["totals", "bar_index", "time", "sprocket_phase"];
 /// Seed of the `time` test's parametric bootstrap (fixed: the same data give the same p-value).
@@ -156,13 +160,19 @@ pub struct Gain {
 pub struct Options {
     /// Baseline runs for the drive and sensor references (default 8).
     pub runs: usize,
-    /// Their first seed (default 9000).
+    /// Runs of the extended twin for each candidate's residual check (default 4, seeds after the
+    /// baseline's): the baseline's runs set the tests that decide whether anything is wrong (its false
+    /// alarms); a candidate's decide whether the drive and sensor data contradict it. A candidate acting on
+    /// the fill alone borrows the spread over the runs from the baseline's ([`Reference::pooled_spread`]:
+    /// its drive and sensor noise are the baseline's), so its tests keep the baseline's precision.
+    pub check_runs: usize,
+    /// The baseline runs' first seed (default 9000); the candidates' runs follow them.
     pub seed: u64,
 }
 
 impl Default for Options {
     fn default() -> Self {
-        Self { runs: 8, seed: 9000 }
+        Self { runs: 8, check_runs: 4, seed: 9000 }
     }
 }
 
@@ -254,7 +264,7 @@ fn tests(
             let per_run = r.jitter_ln_var.max(sampling);
             let var = per_run * (1.0 + 1.0 / r.runs.max(1) as f64);
             let z = (view.hall.jitter.powi(2) / r.jitter.powi(2)).ln() / var.sqrt();
-            let df = if r.jitter_ln_var > sampling && r.runs >= 2 { (r.runs - 1) as f64 } else { f64::INFINITY };
+            let df = if r.jitter_ln_var > sampling && r.spread_df >= 1 { r.spread_df as f64 } else { f64::INFINITY };
             2.0 * t_sf(z.abs(), df)
         } else {
             1.0
@@ -311,7 +321,7 @@ fn tests(
         let per_run = (sd * sd).max(se * se);
         let var = per_run * (1.0 + 1.0 / r.runs.max(1) as f64) + LEVEL_TOLERANCE_PA * LEVEL_TOLERANCE_PA;
         let z = (x - m) / var.sqrt().max(1e-9);
-        let df = if sd > se && r.runs >= 2 { (r.runs - 1) as f64 } else { f64::INFINITY };
+        let df = if sd > se && r.spread_df >= 1 { r.spread_df as f64 } else { f64::INFINITY };
         dims.push(Discrepancy::with_p(LOAD_LEVEL, z * z, 1, (2.0 * t_sf(z.abs(), df)).min(1.0), 1.0));
     }
     let alpha = FAMILY_ALPHA / dims.len().max(1) as f64;
@@ -530,7 +540,12 @@ fn residual_check(
     significant: &[&'static str],
     c: &Candidate,
 ) -> Result<(Vec<Discrepancy>, Vec<&'static str>), DiagnoseError> {
-    let ext_reference = Reference::of_extension(setup, obs, &c.ext, opts.runs, opts.seed)?;
+    // Seeds after the baseline's, so that the two sets of runs are independent where their spreads pool.
+    let seed = opts.seed.wrapping_add(opts.runs as u64);
+    let mut ext_reference = Reference::of_extension(setup, obs, &c.ext, opts.check_runs, seed)?;
+    if FILL_ONLY.contains(&c.mechanism) {
+        ext_reference = ext_reference.pooled_spread(&d.reference);
+    }
     let ext_model = crate::model(setup, surrogate, obs, &ext_reference);
     let line = c.ext.chain_vibration.as_ref().and_then(|v| {
         if v.amplitude_m > 0.0 {

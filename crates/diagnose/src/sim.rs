@@ -31,7 +31,8 @@ impl SimSetup {
     }
 
     /// The twin prepared for `obs`'s conditions (angle, billets, setpoint, chain start, duration, a feed
-    /// when the trial counted more billets than it loaded) with the extensions `ext` and `seed`.
+    /// when the trial counted more billets than it loaded, at the level and rate the data show:
+    /// [`Observed::feed`]) with the extensions `ext` and `seed`.
     pub fn prepared(&self, obs: &Observed, ext: &Extensions, seed: u64) -> Result<Prepared, DiagnoseError> {
         let mut twin = self.twin.clone();
         let t = &mut twin.config.twin;
@@ -48,9 +49,12 @@ impl SimSetup {
         m.simulation.end_time_s = t.duration_s;
         m.chain.start_s = obs.chain_start_s;
         if obs.was_fed() {
+            // The supply the data show: a box the bars emptied faster than the supply could top it up sat
+            // below its level, and a run topped up at another rate would carry another load.
+            let (level, rate) = obs.feed();
             m.feed.mode = FeedMode::Level;
-            m.feed.level = obs.median_box().round().max(1.0) as u32;
-            m.feed.rate_per_s = m.feed.rate_per_s.max(15.0);
+            m.feed.level = level.round().max(1.0) as u32;
+            m.feed.rate_per_s = rate.unwrap_or(m.feed.rate_per_s.max(15.0));
         }
         m.extensions = ext.clone();
         Prepared::new(twin, meter, None).map_err(|e| DiagnoseError::Simulation(e.to_string()))
@@ -94,6 +98,10 @@ pub struct Reference {
     /// The pressure's level ([`pressure_level`], Pa): mean over the runs, and the runs' standard deviation
     /// (0 with fewer than 2 runs).
     pub level: Option<(f64, f64)>,
+    /// Degrees of freedom of the spreads over the runs (of the level, the leakage, the jitter and the
+    /// spectrum): `runs − 1`, or more where they are pooled with another reference's
+    /// ([`Self::pooled_spread`]).
+    pub spread_df: usize,
 }
 
 impl Reference {
@@ -180,7 +188,36 @@ impl Reference {
                 if l.len() < 2 { 0.0 } else { canetwin_meter::stats::sample_sd(&l).powi(2) }
             },
             level,
+            spread_df: runs.saturating_sub(1),
         })
+    }
+
+    /// This reference with its spreads over the runs pooled with `other`'s (variances weighted by their
+    /// degrees of freedom, which add): for a twin whose drive and sensor noise are `other`'s, where only the
+    /// means differ (an extension acting on the fill alone against the baseline), its few runs then borrow
+    /// the spread's precision from `other`'s. The two sets of runs must be independent (other seeds).
+    pub fn pooled_spread(mut self, other: &Reference) -> Self {
+        let (d1, d2) = (self.spread_df as f64, other.spread_df as f64);
+        if d1 + d2 <= 0.0 {
+            return self;
+        }
+        let pool = |s1: f64, s2: f64| ((d1 * s1 * s1 + d2 * s2 * s2) / (d1 + d2)).sqrt();
+        if let (Some((m, s1)), Some((_, s2))) = (self.level, other.level) {
+            self.level = Some((m, pool(s1, s2)));
+        }
+        if let (Some((m, s1)), Some((_, s2))) = (self.leakage, other.leakage) {
+            self.leakage = Some((m, pool(s1, s2)));
+        }
+        self.jitter_ln_var = pool(self.jitter_ln_var.sqrt(), other.jitter_ln_var.sqrt()).powi(2);
+        if let (Some(a), Some(b)) = (&mut self.spectrum, &other.spectrum)
+            && a.freqs_hz == b.freqs_hz
+        {
+            for (s1, s2) in a.sd_ln.iter_mut().zip(&b.sd_ln) {
+                *s1 = pool(*s1, *s2);
+            }
+        }
+        self.spread_df += other.spread_df;
+        self
     }
 
     /// How far the data's line ratio in bin `j` of `s` lies above the reference's (with `extra_ln` added to
@@ -202,8 +239,8 @@ impl Reference {
         let var = noise + spread;
         let x = (s.power[j] / s.floor[j]).max(1e-12).ln();
         let z = (x - r.mean_ln[i] - extra_ln) / var.sqrt();
-        let df = if sd2 > noise && self.runs >= 2 {
-            var * var / (spread * spread / (self.runs - 1) as f64)
+        let df = if sd2 > noise && self.spread_df >= 1 {
+            var * var / (spread * spread / self.spread_df as f64)
         } else {
             f64::INFINITY
         };
@@ -247,4 +284,56 @@ pub struct RefSpectrum {
 pub fn defaults(setup: &SimSetup) -> (f64, u32, u32) {
     let c = &setup.meter.config.chain;
     (c.pitch_m, c.sprocket_teeth, setup.twin.config.drive.hall.magnets)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Pooled spreads: variances weighted by their degrees of freedom, which add; the means stay.
+    #[test]
+    fn pooled_spreads_weigh_variances_by_their_degrees_of_freedom() {
+        let spectrum = |sd: f64| RefSpectrum {
+            freqs_hz: vec![4.0, 5.0],
+            mean_ln: vec![0.1, 0.2],
+            sd_ln: vec![sd, 2.0 * sd],
+            mean_ln_power: vec![1.0, 1.0],
+        };
+        let a = Reference {
+            runs: 4,
+            level: Some((410e3, 1000.0)),
+            leakage: Some((5e-12, 1e-13)),
+            jitter_ln_var: 0.04,
+            spectrum: Some(spectrum(0.3)),
+            spread_df: 3,
+            ..Default::default()
+        };
+        let b = Reference {
+            runs: 8,
+            level: Some((416e3, 2000.0)),
+            leakage: Some((6e-12, 3e-13)),
+            jitter_ln_var: 0.09,
+            spectrum: Some(spectrum(0.6)),
+            spread_df: 7,
+            ..Default::default()
+        };
+        let p = a.clone().pooled_spread(&b);
+        let pooled = |s1: f64, s2: f64| ((3.0 * s1 * s1 + 7.0 * s2 * s2) / 10.0_f64).sqrt();
+        assert_eq!(p.spread_df, 10);
+        assert_eq!(p.runs, 4);
+        let (m, sd) = p.level.unwrap();
+        assert_eq!(m, 410e3);
+        assert!((sd - pooled(1000.0, 2000.0)).abs() < 1e-9, "{sd}");
+        assert!((sd - 1760.68).abs() < 0.01, "{sd}");
+        let (m, sd) = p.leakage.unwrap();
+        assert_eq!(m, 5e-12);
+        assert!((sd - pooled(1e-13, 3e-13)).abs() < 1e-25);
+        assert!((p.jitter_ln_var - (3.0 * 0.04 + 7.0 * 0.09) / 10.0).abs() < 1e-12);
+        let s = p.spectrum.unwrap();
+        assert_eq!(s.mean_ln, vec![0.1, 0.2]);
+        assert!((s.sd_ln[1] - pooled(0.6, 1.2)).abs() < 1e-12);
+        // Nothing to pool with: unchanged.
+        let lone = Reference { spread_df: 0, ..Default::default() };
+        assert_eq!(lone.clone().pooled_spread(&Reference::default()), lone);
+    }
 }
