@@ -232,11 +232,13 @@ impl Observed {
     /// could not keep up, or None where the data do not show that rate.
     ///
     /// Each bar's `box_remaining` is the box before it took its billets, and between two bars only the
-    /// supply changes the box. The level is the most the box held at a bar once it had first come down to
-    /// its median (the billets loaded drained first). Where the box before the next bar is still below that
-    /// level, the supply ran at its full rate all the way between the two bars: the rate is what it added
-    /// over those intervals per second of them, given at least 10 s of them. A box that sits at its level
-    /// (the supply keeps up) shows no rate.
+    /// supply changes the box. After the box first came down to its median (the billets loaded drain
+    /// first), a supply that keeps up holds the box at its level: the median is within 3 billets (or 5 %)
+    /// of the box's 95th percentile, and the median is the level, with no rate to see (a DEM supply drops
+    /// billets in lumps that overshoot the level by a few). Otherwise the box sat below the level, which
+    /// is the most it held; where the box before the next bar was still more than 3 billets below that,
+    /// the supply ran at its full rate all the way between the two bars, and the rate is what it added over
+    /// those intervals per second of them, given at least 10 s of them.
     ///
     /// [`FeedMode::Level`]: canetwin_meter::config::FeedMode::Level
     pub fn feed(&self) -> (f64, Option<f64>) {
@@ -245,11 +247,17 @@ impl Observed {
             return (median, None);
         };
         let after = &self.bars[first..];
-        let level = after.iter().map(|b| b.box_remaining).fold(median, f64::max);
+        let mut levels: Vec<f64> = after.iter().map(|b| b.box_remaining).collect();
+        levels.sort_by(f64::total_cmp);
+        let top = levels[((levels.len() - 1) as f64 * 0.95).round() as usize];
+        if median >= top - (0.05 * top).max(3.0) {
+            return (median, None);
+        }
+        let level = levels[levels.len() - 1];
         let (mut added, mut dt) = (0.0, 0.0);
         for w in after.windows(2) {
             let left = w[0].box_remaining - f64::from(w[0].count);
-            if w[1].box_remaining < level - 0.5 && w[1].t_s > w[0].t_s {
+            if w[1].box_remaining < level - 3.0 && w[1].t_s > w[0].t_s {
                 added += (w[1].box_remaining - left).max(0.0);
                 dt += w[1].t_s - w[0].t_s;
             }

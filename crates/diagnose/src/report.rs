@@ -94,6 +94,19 @@ pub fn to_markdown(d: &Diagnosis, trial_name: &str, plots: &[String]) -> String 
         o.billets,
         d.reference.runs
     );
+    if o.was_fed() {
+        let (level, rate) = o.feed();
+        let _ = writeln!(
+            s,
+            "The box was fed (more billets counted than loaded): the runs top it up to {level:.0} billets, {}.\n",
+            match rate {
+                Some(r) => format!("at {r:.1} billets/s, the rate the counts show where the box stayed below that level"),
+                None => "which the supply kept up with in the data (its rate does not show; the runs' is 15 billets/s or the \
+                         config's, if higher)"
+                    .to_string(),
+            }
+        );
+    }
     if let Some(t) = o.stopped_at_s {
         let _ = writeln!(
             s,
