@@ -29,13 +29,13 @@ pub struct Args {
     #[arg(long, value_parser = ["surrogate", "dem"], default_value = "surrogate")]
     fidelity: String,
     /// Baseline runs of the drive and sensor references.
-    #[arg(long, default_value_t = 8)]
+    #[arg(long, default_value_t = Options::default().runs)]
     runs: usize,
     /// Runs of the extended twin for each close candidate's check against the drive and sensor data.
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = Options::default().check_runs)]
     check_runs: usize,
-    /// First seed of those runs.
-    #[arg(long, default_value_t = 9000)]
+    /// First seed of the baseline runs (the candidates' follow them).
+    #[arg(long, default_value_t = Options::default().seed)]
     seed: u64,
     /// No progress output.
     #[arg(long)]

@@ -127,6 +127,14 @@ fn bad_trial_folders_and_flags_fail_cleanly() {
         .output()
         .unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--runs"));
+    let o = bin()
+        .args(["diagnose", "--trial"])
+        .arg(&good)
+        .args(["--check-runs", "0", "--out"])
+        .arg(d.join("o"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--check-runs"));
 }
 
 /// Changes one CSV row in place, given the header.

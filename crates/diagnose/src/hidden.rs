@@ -40,8 +40,8 @@ impl TruthRun {
     /// about 250 of its bars (the calibrated effect, −1.88 per cm on the count's linear predictor, gives a
     /// standard error near 0.7 mm from them). A box vibration's, a billet length's and a friction
     /// coefficient's are in how far the count distribution shifts and how much it widens, which differ
-    /// between the three by a few per cent (`config/surrogate.toml`): a 300-s trial names the hidden one
-    /// of them in 2, 6 and 0 of 10 seeds, a 600-s trial in 3, 8 and 5 (`tools/diagnose-sweep`).
+    /// between the three by a few per cent (`config/surrogate.toml`): a 300-s trial named the hidden one
+    /// of them in 2, 6 and 0 of 10 seeds, a 600-s trial names it in 2, 10 and 5 (`tools/diagnose-sweep`).
     pub fn for_mechanism(mechanism: &str) -> Self {
         match mechanism {
             "defective_rake_bar" | "box_vibration" | "billet_shape" | "material_parameters" => {
