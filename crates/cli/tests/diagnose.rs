@@ -119,22 +119,16 @@ fn bad_trial_folders_and_flags_fail_cleanly() {
     }
     let o = bin().args(["diagnose", "--out"]).arg(d.join("o")).output().unwrap();
     assert!(!o.status.success(), "neither --trial nor --table");
-    let o = bin()
-        .args(["diagnose", "--trial"])
-        .arg(&good)
-        .args(["--runs", "0", "--out"])
-        .arg(d.join("o"))
-        .output()
-        .unwrap();
-    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--runs"));
-    let o = bin()
-        .args(["diagnose", "--trial"])
-        .arg(&good)
-        .args(["--check-runs", "0", "--out"])
-        .arg(d.join("o"))
-        .output()
-        .unwrap();
-    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--check-runs"));
+    for flag in ["--runs", "--check-runs"] {
+        let o = bin()
+            .args(["diagnose", "--trial"])
+            .arg(&good)
+            .args([flag, "0", "--out"])
+            .arg(d.join("o"))
+            .output()
+            .unwrap();
+        assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains(flag), "{flag} 0 passed");
+    }
 }
 
 /// Changes one CSV row in place, given the header.

@@ -100,10 +100,13 @@ pub fn to_markdown(d: &Diagnosis, trial_name: &str, plots: &[String]) -> String 
             s,
             "The box was fed (more billets counted than loaded): the runs top it up to {level:.0} billets, {}.\n",
             match rate {
-                Some(r) => format!("at {r:.1} billets/s, the rate the counts show where the box stayed below that level"),
-                None => "which the supply kept up with in the data (its rate does not show; the runs' is 15 billets/s or the \
-                         config's, if higher)"
-                    .to_string(),
+                Some(r) =>
+                    format!("at {r:.1} billets/s, the rate the counts show where the box stayed below that level"),
+                None => format!(
+                    "which the supply kept up with in the data (its rate does not show; the runs' is {} billets/s or \
+                     the config's, if higher)",
+                    crate::sim::MIN_FEED_RATE_PER_S
+                ),
             }
         );
     }

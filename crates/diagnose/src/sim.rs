@@ -12,6 +12,10 @@ use canetwin_twin::config::{Fidelity, TwinConfig};
 use canetwin_twin::cosim::NoSink;
 use canetwin_twin::setup::{Prepared, sha256_hex};
 
+/// The supply rate (billets/s) the runs use at least where the data show none: above what the bars take
+/// at 90 rpm (about 14 billets/s at 117°), so that a box the data show at its level stays there.
+pub const MIN_FEED_RATE_PER_S: f64 = 15.0;
+
 /// The configurations the diagnosis simulates with.
 #[derive(Clone, Debug)]
 pub struct SimSetup {
@@ -54,7 +58,7 @@ impl SimSetup {
             let (level, rate) = obs.feed();
             m.feed.mode = FeedMode::Level;
             m.feed.level = level.round().max(1.0) as u32;
-            m.feed.rate_per_s = rate.unwrap_or(m.feed.rate_per_s.max(15.0));
+            m.feed.rate_per_s = rate.unwrap_or(m.feed.rate_per_s.max(MIN_FEED_RATE_PER_S));
         }
         m.extensions = ext.clone();
         Prepared::new(twin, meter, None).map_err(|e| DiagnoseError::Simulation(e.to_string()))
