@@ -94,6 +94,12 @@ pub struct Args {
     #[arg(long = "extension-feed-level", default_value = "80", value_parser = feed_level)]
     // Fully qualified so that clap takes the parser's `Option` as the value, not as an optional flag.
     extension_feed_level: std::option::Option<u32>,
+    /// Calibrate the load ripple of a shaken box into the surrogate file `--out` (its
+    /// `[extensions.box_vibration]`) from these trial folders of the DEM twin (`tools/box-ripple/run.sh`):
+    /// each one's pressure line at the box's frequency, the box vibration read from the `overlay.toml` the
+    /// twin wrote in it (the folders without one are reported, not fitted). No DEM runs.
+    #[arg(long = "box-ripple", value_name = "TRIAL_DIR", num_args = 1..)]
+    box_ripple: Vec<PathBuf>,
 }
 
 /// `--feed-levels` values: a level of at least 1 billet, or `none`.
@@ -383,6 +389,9 @@ pub fn run(a: Args) -> Result<()> {
     let base = load_config(a.config.as_deref(), None, a.billets, Some(a.seed), a.end_time)?;
     if !(a.fed_end_time.is_finite() && a.fed_end_time > base.config.chain.start_s) {
         bail!("--fed-end-time: {} s is not after the chain's start ({} s)", a.fed_end_time, base.config.chain.start_s);
+    }
+    if !a.box_ripple.is_empty() {
+        return crate::calibrate_ext::calibrate_box_ripple(&a.out, &a.box_ripple);
     }
     if a.extensions {
         let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);

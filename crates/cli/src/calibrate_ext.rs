@@ -259,7 +259,13 @@ pub fn calibrate_extensions(
         "chain_vibration",
         &cv,
         &|x| ExtensionEffects {
-            chain_vibration: Some(VibrationEffect { shift: x[0], shift_angle: x[1], log_scale: x[2], bars }),
+            chain_vibration: Some(VibrationEffect {
+                shift: x[0],
+                shift_angle: x[1],
+                log_scale: x[2],
+                bars,
+                ripple: None,
+            }),
             ..Default::default()
         },
         3,
@@ -271,12 +277,23 @@ pub fn calibrate_extensions(
         "box_vibration",
         &bv,
         &|x| ExtensionEffects {
-            box_vibration: Some(VibrationEffect { shift: x[0], shift_angle: x[1], log_scale: x[2], bars }),
+            box_vibration: Some(VibrationEffect {
+                shift: x[0],
+                shift_angle: x[1],
+                log_scale: x[2],
+                bars,
+                ripple: None,
+            }),
             ..Default::default()
         },
         3,
     );
     eff.box_vibration = fitted.box_vibration;
+    // A shaken box's load ripple comes from runs of the DEM twin with the drive (`calibrate --box-ripple`):
+    // these runs' bars move at their set speed, so no drive shows it. Kept as it was.
+    if let Some(b) = &mut eff.box_vibration {
+        b.ripple = file.extensions.box_vibration.as_ref().and_then(|v| v.ripple);
+    }
     let db = pick("defective_rake_bar");
     let bars = db.iter().filter(|o| o.3.defective_rake_bar.as_ref().is_some_and(|d| d.bar_index == o.2)).count();
     let fitted = fit(
@@ -341,5 +358,157 @@ pub fn calibrate_extensions(
         println!("{r}");
     }
     println!("extension effects written to {}", out.display());
+    Ok(())
+}
+
+/// One run of [`calibrate_box_ripple`]: its box vibration (amplitude (m), frequency (Hz)), the pressure's
+/// line there and its noise (Pa), and the drive's pressure per newton of bar-force ripple at that frequency
+/// (Pa/N).
+struct RippleRun {
+    name: String,
+    box_vibration: Option<(f64, f64)>,
+    line_pa: f64,
+    noise_pa: f64,
+    pa_per_n: f64,
+    stalls: usize,
+}
+
+/// `canetwin calibrate --box-ripple`: the load ripple of a shaken box
+/// ([`canetwin_meter::surrogate::RippleEffect`]) fitted to trial folders of the DEM twin and written into
+/// the surrogate file `out`'s `[extensions.box_vibration]`. Each run's pressure line at the box's
+/// frequency ([`canetwin_diagnose::signals::tone`]) is turned into a force on the bars through the drive's
+/// own response: the surrogate twin at the run's conditions with a ripple of 1 N at that frequency. The
+/// force F = k·(A / 1 mm)·(f / 20 Hz)^n is fitted by weighted least squares (each run by its line's
+/// noise), n on a grid of 0.01. Prints each run's line, force and fit.
+pub fn calibrate_box_ripple(out: &Path, trials: &[std::path::PathBuf]) -> Result<()> {
+    use canetwin_diagnose::data::Observed;
+    use canetwin_diagnose::signals::{hall_stats, tone};
+    use canetwin_meter::surrogate::RippleEffect;
+    let text = std::fs::read_to_string(out)
+        .with_context(|| format!("cannot read {} (calibrate the base model first)", out.display()))?;
+    let mut file = SurrogateFile::parse(&out.display().to_string(), &text).map_err(anyhow::Error::msg)?;
+    if file.extensions.box_vibration.is_none() {
+        bail!(
+            "{}: no [extensions.box_vibration] to add the ripple to (run `canetwin calibrate --extensions`)",
+            out.display()
+        );
+    }
+    // The probe: this surrogate with a ripple of 1 N at 1 mm whatever the frequency, in a file of its own
+    // beside `out` (the twin reads its surrogate from a file), removed afterwards.
+    let mut probe = file.clone();
+    if let Some(b) = &mut probe.extensions.box_vibration {
+        b.ripple = Some(RippleEffect { force_n_per_mm: 1.0, frequency_exponent: 0.0, runs: 0 });
+    }
+    let probe_path = std::path::absolute(out.with_extension("ripple-probe.toml"))?;
+    write_atomic(&probe_path, probe.to_toml().as_bytes())?;
+    let mut setup = canetwin_diagnose::sim::SimSetup::embedded()?;
+    setup.twin.config.twin.surrogate = probe_path.display().to_string();
+    let (pitch, teeth, magnets) = canetwin_diagnose::sim::defaults(&setup);
+    let measured: Result<Vec<Option<RippleRun>>> = trials
+        .iter()
+        .map(|dir| {
+            let trial = canetwin_trial::Trial::read(dir).with_context(|| format!("trial folder {}", dir.display()))?;
+            let overlay = dir.join(crate::twin::OVERLAY_FILE);
+            let bv = if overlay.exists() {
+                let src = canetwin_dem::config::Source::read(&overlay)?;
+                Extensions::from_source(&src)?.box_vibration.filter(|b| b.amplitude_m > 0.0 && b.frequency_hz > 0.0)
+            } else {
+                None
+            };
+            let obs = Observed::from_trial(&trial, teeth, pitch, magnets);
+            let stalls = hall_stats(&obs).stalls;
+            let Some(d) = &obs.drive else {
+                bail!("{}: no drive.csv (the ripple is read from its pressure)", dir.display())
+            };
+            let f = bv.as_ref().map_or(20.0, |b| b.frequency_hz);
+            let Some((line_pa, noise_pa)) = tone(d, f, &stalls) else {
+                println!("{}: left out, too little steady running (the chain stopped for good early)", dir.display());
+                return Ok(None);
+            };
+            // The drive's response at f: the probe's line for 1 N.
+            let ext = Extensions {
+                box_vibration: Some(BoxVibration { amplitude_m: 0.001, frequency_hz: f }),
+                ..Default::default()
+            };
+            let sim =
+                setup.simulate(&obs, &ext, 1).map_err(|e| anyhow::anyhow!("{}: the probe: {e}", dir.display()))?;
+            let sobs = Observed::from_trial(&sim, teeth, pitch, magnets);
+            let pa_per_n = sobs
+                .drive
+                .as_ref()
+                .and_then(|sd| tone(sd, f, &hall_stats(&sobs).stalls))
+                .map(|x| x.0)
+                .context("the probe run has no drive log")?;
+            Ok(Some(RippleRun {
+                name: dir.display().to_string(),
+                box_vibration: bv.map(|b| (b.amplitude_m, b.frequency_hz)),
+                line_pa,
+                noise_pa,
+                pa_per_n,
+                stalls: stalls.len(),
+            }))
+        })
+        .collect();
+    let _ = std::fs::remove_file(&probe_path);
+    let runs: Vec<RippleRun> = measured?.into_iter().flatten().collect();
+    let shaken: Vec<&RippleRun> = runs.iter().filter(|r| r.box_vibration.is_some()).collect();
+    if shaken.is_empty() {
+        bail!("no trial folder with a box vibration in its overlay.toml: nothing to fit the ripple to");
+    }
+    // Weighted least squares of the force F_i = line_i / (Pa per N)_i, σ_i = noise_i / (Pa per N)_i.
+    let fit_at = |n: f64| {
+        let (mut sxy, mut sxx) = (0.0, 0.0);
+        for r in &shaken {
+            let (a, f) = r.box_vibration.expect("shaken");
+            let g = a / 1e-3 * (f / 20.0).powf(n);
+            let (y, s) = (r.line_pa / r.pa_per_n, r.noise_pa / r.pa_per_n);
+            sxy += y * g / (s * s);
+            sxx += g * g / (s * s);
+        }
+        let k = sxy / sxx.max(1e-300);
+        let chi2: f64 = shaken
+            .iter()
+            .map(|r| {
+                let (a, f) = r.box_vibration.expect("shaken");
+                let g = a / 1e-3 * (f / 20.0).powf(n);
+                ((r.line_pa - k * g * r.pa_per_n) / r.noise_pa).powi(2)
+            })
+            .sum();
+        (k, chi2)
+    };
+    let (n, (k, chi2)) = (-300..=300)
+        .map(|i| f64::from(i) * 0.01)
+        .map(|n| (n, fit_at(n)))
+        .min_by(|a, b| a.1.1.total_cmp(&b.1.1))
+        .expect("a grid");
+    let fit = RippleEffect { force_n_per_mm: k, frequency_exponent: n, runs: shaken.len() };
+    println!("run | box (mm, Hz) | line (Pa) | noise (Pa) | drive (Pa/N) | force (N) | fitted (N) | stalls");
+    for r in &runs {
+        let (box_text, fitted) = match r.box_vibration {
+            Some((a, f)) => (format!("{:.2}, {f:.1}", 1e3 * a), format!("{:.4}", fit.force_n(a, f))),
+            None => ("none".to_string(), "0".to_string()),
+        };
+        println!(
+            "{} | {box_text} | {:.1} | {:.1} | {:.1} | {:.4} ± {:.4} | {fitted} | {}",
+            r.name,
+            r.line_pa,
+            r.noise_pa,
+            r.pa_per_n,
+            r.line_pa / r.pa_per_n,
+            r.noise_pa / r.pa_per_n,
+            r.stalls
+        );
+    }
+    println!(
+        "ripple: {k:.4} N per mm at 20 Hz × (f / 20 Hz)^{n:.2}, χ² {chi2:.1} on {} degrees of freedom",
+        shaken.len().saturating_sub(2)
+    );
+    if let Some(b) = &mut file.extensions.box_vibration {
+        b.ripple = Some(fit);
+    }
+    // The file's header comments stay (the ripple's own `runs` says what it was fitted to).
+    let head: String = text.lines().take_while(|l| l.starts_with('#')).map(|l| format!("{l}\n")).collect();
+    write_atomic(out, format!("{head}{}", file.to_toml()).as_bytes())?;
+    println!("ripple written to {}", out.display());
     Ok(())
 }

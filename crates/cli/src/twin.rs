@@ -481,11 +481,20 @@ fn drive_plot(o: &TwinOutcome, path: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Writes the trial folder, summary.json and drive.svg.
+/// The extensions a simulated trial ran with, in its folder (`canetwin-overlay/1`).
+pub const OVERLAY_FILE: &str = "overlay.toml";
+
+/// Writes the trial folder (with [`OVERLAY_FILE`] when extensions were on), summary.json and drive.svg.
 pub fn write_outputs(p: &Prepared, o: &TwinOutcome, out: &Path, threads: usize) -> Result<()> {
     let sha = sha256_hex(&p.twin.source.text);
     let trial = p.trial(o, &sha);
     trial.write(out)?;
+    // What the twin had on, beside the trial (provenance; not a trial file, which readers leave alone):
+    // `canetwin calibrate --jams` reads it.
+    let ext = &p.meter.config.extensions;
+    if !ext.is_empty() {
+        crate::output::write_atomic(&out.join(OVERLAY_FILE), ext.to_toml().as_bytes())?;
+    }
     let rates = canetwin_meter::counter::Rates::from_counts(o.fills.iter().map(|e| e.count));
     let row = p.row_stats(o);
     let c = &p.twin.config;

@@ -1,9 +1,13 @@
 //! The catalogue's candidates fitted to a view of the data, and the log-likelihood of a view under any set
 //! of extensions, summed over the fill, Hall and drive parts the data has.
 
+use crate::data::DriveSeries;
 use crate::data::{Bar, Observed};
 use crate::fill::{FillContext, log_likelihood};
-use crate::signals::{HallStats, Spectrum, hall_log_likelihood, hall_stats, leakage_estimate, pressure_level};
+use crate::signals::{
+    HallStats, Spectrum, Tone, TonePeriodogram, bar_lines, hall_log_likelihood, hall_stats, leakage_estimate,
+    pressure_level,
+};
 use crate::sim::Reference;
 use canetwin_meter::extensions::{
     BilletShape, BoxVibration, ChainVibration, DefectiveRakeBar, Extensions, G, HallDoublePulse, HallMissingMagnet,
@@ -14,10 +18,19 @@ use std::collections::BTreeMap;
 /// Builds the material extension of one variant from its factor.
 type MaterialVariant = fn(f64) -> MaterialParameters;
 
-/// Frequency reported for a box vibration, whose amplitude and frequency the trial data cannot separate
-/// (only the peak acceleration A (2πf)² acts on the fill in the model, and the box does not load the drive)
-/// (Hz).
+/// Frequency reported for a box vibration where the pressure shows no line of it (Hz): only the peak
+/// acceleration A (2πf)² acts on the fill in the model, so the counts alone cannot separate amplitude and
+/// frequency.
 pub const BOX_NOMINAL_HZ: f64 = 20.0;
+
+/// The whole-record tone ([`View::tone`]) whose frequency a box vibration takes: significant at 0.1 %
+/// over the band's bins.
+pub const BOX_TONE_P: f64 = 1e-3;
+
+/// Failing such a tone, how far above the reference runs (z, on the log scale of the line ratio) the Welch
+/// spectrum's strongest line in the vibration band must stand to give a box vibration's frequency: over
+/// the band's ~150 bins, a baseline run shows one that high about once in 200.
+pub const BOX_LINE_Z: f64 = 4.0;
 
 /// The data of one part of a trial (all of it, or a half for held-out checks).
 #[derive(Clone, Debug)]
@@ -34,6 +47,8 @@ pub struct View {
     pub rpm: f64,
     /// The pressure's level (Pa), its standard error (Pa), blocks ([`crate::signals::pressure_level`]).
     pub level: Option<(f64, f64, usize)>,
+    /// The drive's log in this part (for the whole-record tone search, [`View::tone`]).
+    pub drive: Option<DriveSeries>,
 }
 
 impl View {
@@ -53,7 +68,45 @@ impl View {
         let spectrum = o.drive.as_ref().map(|d| Spectrum::welch(&d.pressure_pa, d.dt_s)).filter(|s| s.segments > 0);
         let leakage = o.drive.as_ref().map(|d| leakage_estimate(d, hydraulics.0, hydraulics.1)).filter(|l| l.2 >= 3);
         let level = o.drive.as_ref().and_then(pressure_level);
-        Self { hall: hall_stats(&o), spectrum, leakage, level, rpm: o.mean_rpm(), bars: o.bars }
+        Self { hall: hall_stats(&o), spectrum, leakage, level, rpm: o.mean_rpm(), bars: o.bars, drive: o.drive }
+    }
+
+    /// The strongest pure tone in this part's pressure ([`tone_scan`]), away from the bars' and the
+    /// magnets' lines of `model`'s device at this part's speed and from `explained` (a line a candidate
+    /// accounts for, with its harmonics folded into the band), the stalls left out.
+    pub fn tone(&self, model: &Model<'_>, explained: Option<f64>) -> Option<Tone> {
+        let pg = self.tone_periodogram()?;
+        pg.best(&self.tone_avoid(model, &pg, explained))
+    }
+
+    /// The whole-record periodogram of this part's pressure, the stalls left out.
+    pub fn tone_periodogram(&self) -> Option<TonePeriodogram> {
+        TonePeriodogram::of(self.drive.as_ref()?, &self.hall.stalls)
+    }
+
+    /// What a tone search of `pg` (this part's) leaves alone: the harmonics of the bars' passing
+    /// ([`bar_lines`]; the tooth frequency among them), at the bar frequency `pg` shows (its line at the
+    /// tooth frequency within 2 % of the speed's; the DEM twin's bars pass 0.4 % slower than z·n/60 over
+    /// 4 links says), and `explained` with its harmonics (folded into the band) and their sidebands at up
+    /// to ± four bar frequencies, 0.05 Hz either side: the bars raking through a shaken bed modulate its
+    /// ripple (DEM, 1.5 mm at 20 Hz: tones at 11.78, 15.89, 20.00 and 24.11 Hz, the lower ones raised by
+    /// the drive's resonance near 11 Hz), so the strongest tone may be a sideband, and a fitted ripple
+    /// accounts for all of them.
+    pub fn tone_avoid(&self, model: &Model<'_>, pg: &TonePeriodogram, explained: Option<f64>) -> Vec<(f64, f64)> {
+        let nominal = bar_passing_hz(model, self.rpm);
+        let links_per_bar = f64::from(model.links) / f64::from(model.rake_bars.max(1));
+        let tooth = nominal * links_per_bar;
+        let bar_hz =
+            pg.near(tooth, 0.02 * tooth).filter(|t| t.p_value < 1e-3).map_or(nominal, |t| t.f_hz / links_per_bar);
+        let mut avoid = bar_lines(bar_hz);
+        if let (Some(f0), Some(d)) = (explained, &self.drive) {
+            let nyquist = 0.5 / d.dt_s;
+            for h in 1..=8 {
+                let folded = nyquist - ((f0 * h as f64) % (2.0 * nyquist) - nyquist).abs();
+                avoid.extend((-4..=4).map(|k| (folded + f64::from(k) * bar_hz, 0.05)));
+            }
+        }
+        avoid
     }
 
     /// Observations the likelihood counts (bars, Hall intervals, drive blocks), for BIC's ln n.
@@ -285,25 +338,32 @@ pub fn fit_all(model: &Model<'_>, view: &View) -> Vec<Candidate> {
             line,
         ));
     }
-    if effects.box_vibration.is_some() && !bars.is_empty() {
+    if let Some(effect) = effects.box_vibration.as_ref().filter(|_| !bars.is_empty()) {
+        // A shaken box rakes a weak line into the pressure at its own frequency (the bed passes the box's
+        // motion on to the bars: `[extensions.box_vibration.ripple]`). A line the data show clearly in the
+        // band gives the frequency, and with it the amplitude of the peak acceleration the counts give;
+        // whether its strength fits is the residual check's (the extended twin's runs carry the ripple).
+        let f_hz = effect
+            .ripple
+            .and_then(|_| {
+                view.tone(model, None).filter(|t| t.p_value < BOX_TONE_P).map(|t| t.f_hz).or_else(|| {
+                    let tooth_hz = f64::from(model.teeth) * view.rpm / 60.0;
+                    let (f, _, gain) = best_line(view, model.reference, tooth_hz, bar_passing_hz(model, view.rpm));
+                    f.filter(|_| gain > 0.5 * BOX_LINE_Z * BOX_LINE_Z)
+                })
+            })
+            .unwrap_or(BOX_NOMINAL_HZ);
+        let w2 = (std::f64::consts::TAU * f_hz).powi(2);
         let mk = |g: f64| Extensions {
-            box_vibration: Some(BoxVibration {
-                amplitude_m: g * G / (std::f64::consts::TAU * BOX_NOMINAL_HZ).powi(2),
-                frequency_hz: BOX_NOMINAL_HZ,
-            }),
+            box_vibration: Some(BoxVibration { amplitude_m: g * G / w2, frequency_hz: f_hz }),
             ..Default::default()
         };
         let (g, ll, se) = maximise(|g| model.fill_ll(bars, &mk(g)), 0.0, 8.0);
-        let w2 = (std::f64::consts::TAU * BOX_NOMINAL_HZ).powi(2);
         out.push(cand(
             "box_vibration",
             "base_excitation",
             mk(g),
-            &[
-                ("acceleration_g", g, se),
-                ("amplitude_m", g * G / w2, se * G / w2),
-                ("frequency_hz", BOX_NOMINAL_HZ, f64::NAN),
-            ],
+            &[("acceleration_g", g, se), ("amplitude_m", g * G / w2, se * G / w2), ("frequency_hz", f_hz, f64::NAN)],
             1,
             ll - base_fill,
             None,

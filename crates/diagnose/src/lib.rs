@@ -269,7 +269,9 @@ fn tests(
         } else {
             1.0
         };
-        let p = (3.0 * p_long.min(p_short).min(p_jit)).min(1.0);
+        // Stalls: more than the model's runs give (one-sided: a smoother run is no evidence of anything).
+        let p_stall = poisson_upper(view.hall.stalls.len(), r.stall_rate_per_s * view.hall.span_s);
+        let p = (4.0 * p_long.min(p_short).min(p_jit).min(p_stall)).min(1.0);
         // On the chi-square scale of the smallest p: −2 ln p.
         let stat = -2.0 * p.max(1e-300).ln();
         dims.push(Discrepancy::with_p("hall_intervals", stat, 1, p, 1.0));
@@ -300,10 +302,22 @@ fn tests(
             .fold((0.0f64, 1.0f64, f64::NAN), |a, b| if b.1 < a.1 { b } else { a });
         let p = (s.freqs_hz.len() as f64 * p_bin).min(1.0);
         let bar_hz = candidates::bar_passing_hz(model, view.rpm);
-        dims.push(Discrepancy {
-            line_hz: f_line.is_finite().then_some(f_line),
-            bar_harmonic: candidates::bar_harmonic(f_line, bar_hz, df),
-            ..Discrepancy::with_p("drive_spectrum", z * z, 1, p, 1.0)
+        // And the whole record's strongest pure tone away from the bars' and magnets' lines (a shaken
+        // box's ripple, phase-locked to the box, is too weak for 5-s segments): the smaller p, doubled.
+        let tone = view.tone(model, explained_line).filter(|t| t.p_value < p);
+        dims.push(match tone {
+            Some(t) => {
+                let p = (2.0 * t.p_value).min(1.0);
+                Discrepancy {
+                    line_hz: Some(t.f_hz),
+                    ..Discrepancy::with_p("drive_spectrum", -2.0 * p.max(1e-300).ln(), 1, p, 1.0)
+                }
+            }
+            None => Discrepancy {
+                line_hz: f_line.is_finite().then_some(f_line),
+                bar_harmonic: candidates::bar_harmonic(f_line, bar_hz, df),
+                ..Discrepancy::with_p("drive_spectrum", z * z, 1, (2.0 * p).min(1.0), 1.0)
+            },
         });
     }
     if let (Some((c, se, _)), Some((c0, sd0))) = (view.leakage, r.leakage) {
@@ -556,6 +570,8 @@ fn residual_check(
             None
         }
     });
+    // A shaken box's ripple: the extended twin's runs carry it at the fitted frequency.
+    let line = line.or_else(|| c.ext.box_vibration.as_ref().map(|b| b.frequency_hz));
     let residual = tests(&ext_model, obs, view, &c.ext, line);
     // The bars' own lines: a mechanism that changes how the bars fill changes how strongly their passing
     // loads the drive, which the surrogate's calibrated periodic part does not follow (in the DEM, 40-mm

@@ -18,7 +18,9 @@ pub fn separating_data(a: &str, b: &str) -> String {
             "a pressure or torque log at 100 Hz or more (the line at the tooth or vibration frequency)"
         }
         "box_vibration" => {
-            "an accelerometer on the box, or trials at two chain angles (vibration grows with the angle)"
+            "an accelerometer on the box, trials at two chain angles (vibration grows with the angle), or a \
+             longer pressure log at 100 Hz (the bed passes the box's motion on to the bars: a weak line at its \
+             frequency)"
         }
         "defective_rake_bar" => "more revolutions (the misses concentrate on one bar index)",
         "hall_missing_magnet" | "hall_double_pulse" => "the Hall edge log (hall.csv)",
@@ -41,6 +43,7 @@ fn candidate_json(c: &Candidate) -> Value {
 /// `diagnosis.json`.
 pub fn to_json(d: &Diagnosis, extension_file: Option<&str>) -> Value {
     let cause = d.cause.as_ref().filter(|_| matches!(d.verdict, Verdict::CauseFound | Verdict::Ambiguous));
+    let hall = crate::signals::hall_stats(&d.observed);
     json!({
         "verdict": d.verdict,
         "discrepancies": d.discrepancies,
@@ -60,7 +63,9 @@ pub fn to_json(d: &Diagnosis, extension_file: Option<&str>) -> Value {
         "gain": d.gain.as_ref().filter(|_| cause.is_some()),
         "bars": d.observed.bars.len(),
         "chain_stopped_at_s": d.observed.stopped_at_s,
-        "hall_intervals": crate::signals::hall_stats(&d.observed).intervals,
+        "hall_intervals": hall.intervals,
+        "stalls": {"observed": hall.stalls.len(), "times_s": hall.stalls, "span_s": hall.span_s,
+                   "baseline_rate_per_s": d.reference.stall_rate_per_s},
         "baseline_runs": d.reference.runs,
     })
 }
@@ -157,6 +162,18 @@ pub fn to_markdown(d: &Diagnosis, trial_name: &str, plots: &[String]) -> String 
             x / 1e3,
             m / 1e3,
             sd / 1e3
+        );
+    }
+    let h = crate::signals::hall_stats(&d.observed);
+    if !h.stalls.is_empty() {
+        let _ = writeln!(
+            s,
+            "The chain stalled {} time(s) in {:.0} s of running (held still for a moment by the bed, then \
+             surging), against {:.2} a minute in the baseline runs (the surrogate's bed does not jam; the DEM's \
+             does now and then, shaken or not: `tools/box-ripple`).\n",
+            h.stalls.len(),
+            h.span_s,
+            60.0 * d.reference.stall_rate_per_s
         );
     }
     let _ = writeln!(s, "## 2. Which cause\n");

@@ -12,6 +12,11 @@ pub const SHORT_RATIO: f64 = 0.6;
 /// its neighbour add up to the intervals just outside them, a missing edge's interval is twice them.
 pub const PATTERN_TOLERANCE: f64 = 0.15;
 
+/// Long transient intervals closer than this to the previous stall's start belong to it (s): the chain
+/// stops for about 0.1 s, surges when the jam gives and settles within about a second (DEM twin, box
+/// vibration, 1.5 mm at 20 Hz: long intervals at 146.13, 146.62, 146.80, 146.93 and 147.03 s).
+pub const STALL_MERGE_S: f64 = 2.0;
+
 /// The Hall intervals of steady running, classified.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct HallStats {
@@ -26,6 +31,13 @@ pub struct HallStats {
     /// Long or short ones without a fault's pattern: the wheel itself stopping or surging (a jammed
     /// bed holds the chain, the pressure builds and the chain runs away when it gives), not the sensor.
     pub transient: usize,
+    /// Stalls: the chain held still for a moment (a billet wedged between a bar and the box), seen as
+    /// long intervals without a missing edge's pattern; those within [`STALL_MERGE_S`] of the one before
+    /// count as the same stall (the surge when the jam gives, and the speed loop's recovery). Their start
+    /// times (s).
+    pub stalls: Vec<f64>,
+    /// Time the classified intervals span (s): what a stall rate is per.
+    pub span_s: f64,
     /// Robust standard deviation of the normal intervals' ratio (1.4826 × MAD).
     pub jitter: f64,
     /// Magnet under the sensor at the middle of each long interval (by the wheel's angle).
@@ -44,7 +56,9 @@ pub fn hall_stats(obs: &Observed) -> HallStats {
     }
     let d: Vec<f64> = edges.windows(2).map(|w| w[1] - w[0]).collect();
     let w = obs.magnets.max(1) as usize;
-    let mut out = HallStats { intervals: d.len(), ..HallStats::default() };
+    let span_s = edges.last().zip(edges.first()).map_or(0.0, |(b, a)| b - a);
+    let mut out = HallStats { intervals: d.len(), span_s, ..HallStats::default() };
+    let mut last_stall = f64::NEG_INFINITY;
     let mut normal = Vec::new();
     let mut buf = Vec::with_capacity(2 * w + 1);
     for i in 0..d.len() {
@@ -54,7 +68,13 @@ pub fn hall_stats(obs: &Observed) -> HallStats {
         let m = median_in_place(&mut buf);
         let r = d[i] / m.max(1e-12);
         out.ratios.push((edges[i + 1], r));
-        if (r > LONG_RATIO && !missing_edge(&d, i)) || (r < SHORT_RATIO && !spurious_edge(&d, i)) {
+        if r > LONG_RATIO && !missing_edge(&d, i) {
+            out.transient += 1;
+            if edges[i] - last_stall > STALL_MERGE_S {
+                out.stalls.push(edges[i]);
+                last_stall = edges[i];
+            }
+        } else if r < SHORT_RATIO && !spurious_edge(&d, i) {
             out.transient += 1;
         } else if r > LONG_RATIO {
             out.long += 1;
@@ -67,6 +87,12 @@ pub fn hall_stats(obs: &Observed) -> HallStats {
         } else {
             normal.push(r);
         }
+    }
+    // A chain that stopped for good stalled against a jam the drive could not break.
+    if let Some(t) = obs.stopped_at_s
+        && t - last_stall > STALL_MERGE_S
+    {
+        out.stalls.push(t);
     }
     let med = median(&normal);
     let mut dev: Vec<f64> = normal.iter().map(|r| (r - med).abs()).collect();
@@ -104,6 +130,179 @@ pub fn hall_log_likelihood(s: &HallStats, long_rate: f64, short_rate: f64) -> f6
     let normal = (1.0 - l - sh).max(1e-9);
     s.long as f64 * l.ln() + s.short as f64 * sh.ln() + (s.intervals - s.long - s.short) as f64 * normal.ln()
 }
+
+/// A pure tone in the pressure of `d` at `f_hz` (Hz), by lock-in over the samples further than
+/// [`TONE_GUARD_S`] from each of `exclude_s` (stalls, whose transients would swamp it): (its amplitude,
+/// the noise's: the root mean square of the lock-in amplitudes at 30 frequencies 0.2–1.5 Hz either side)
+/// (Pa). A box vibration's ripple is phase-locked to the box, so it is one line however the chain's speed
+/// wanders. `None` with fewer than 1000 samples left.
+pub fn tone(d: &DriveSeries, f_hz: f64, exclude_s: &[f64]) -> Option<(f64, f64)> {
+    let keep: Vec<usize> =
+        (0..d.t_s.len()).filter(|&i| exclude_s.iter().all(|&t| (d.t_s[i] - t).abs() > TONE_GUARD_S)).collect();
+    if keep.len() < 1000 {
+        return None;
+    }
+    let mean = keep.iter().map(|&i| d.pressure_pa[i]).sum::<f64>() / keep.len() as f64;
+    let lock = |f: f64| {
+        let w = std::f64::consts::TAU * f;
+        let (mut c, mut s) = (0.0, 0.0);
+        for &i in &keep {
+            let x = d.pressure_pa[i] - mean;
+            c += x * (w * d.t_s[i]).cos();
+            s += x * (w * d.t_s[i]).sin();
+        }
+        2.0 * c.hypot(s) / keep.len() as f64
+    };
+    let offsets: Vec<f64> = (1..=15).map(|k| 0.2 + 1.3 * f64::from(k - 1) / 14.0).collect();
+    let noise2: f64 = offsets.iter().flat_map(|&o| [lock(f_hz - o).powi(2), lock(f_hz + o).powi(2)]).sum::<f64>()
+        / (2 * offsets.len()) as f64;
+    Some((lock(f_hz), noise2.sqrt()))
+}
+
+/// The strongest pure tone of a record: a line one whole-record periodogram bin wide.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Tone {
+    /// Its frequency (Hz).
+    pub f_hz: f64,
+    /// Its bin's power over the local floor (the median of the bins within ±[`TONE_FLOOR_HZ`]).
+    pub ratio: f64,
+    /// The chance that noise alone gives a ratio that high in one of the searched bins
+    /// ([`TonePeriodogram`]'s tail, Bonferroni over the independent bins).
+    pub p_value: f64,
+}
+
+/// Half-width of the floor a [`Tone`]'s bin is compared with (Hz): narrow, so that a line the speed's
+/// wander spreads over a few tenths of a hertz raises its own floor, and only a line one bin wide (phase-
+/// locked to something that keeps time, like a shaken box) stands out.
+pub const TONE_FLOOR_HZ: f64 = 0.1;
+
+/// Where a tone is looked for (Hz): the vibration band of the catalogue, widened by its ±25 %.
+pub const TONE_BAND_HZ: (f64, f64) = (7.5, 37.5);
+
+/// The periodogram of a whole pressure record for tone searches: Hann window, zero-padded to twice its
+/// length, the samples within [`TONE_GUARD_S`] of the stalls set to the mean. A line phase-locked to a
+/// box's motion stays in one bin however long the record, where the noise spreads over all of them, so it
+/// stands out √(record / segment) times better than in the Welch spectrum's 5-s segments.
+#[derive(Clone, Debug)]
+pub struct TonePeriodogram {
+    df: f64,
+    power: Vec<f64>,
+    /// The floor (median over ±[`TONE_FLOOR_HZ`]) of each block of [`Self::BLOCK_HZ`] in the band.
+    floor: Vec<f64>,
+    block: usize,
+    first_block: usize,
+    hi_hz: f64,
+    /// Bins in a floor's window.
+    floor_bins: usize,
+}
+
+impl TonePeriodogram {
+    /// Width of the blocks that share a floor (Hz).
+    const BLOCK_HZ: f64 = 0.01;
+
+    /// The periodogram of `d`'s pressure, the stalls `exclude_s` (s) left out. `None` without 1000
+    /// samples.
+    pub fn of(d: &DriveSeries, exclude_s: &[f64]) -> Option<Self> {
+        let n = d.pressure_pa.len();
+        if n < 1000 || d.dt_s.is_nan() || d.dt_s <= 0.0 {
+            return None;
+        }
+        let keep: Vec<bool> = d.t_s.iter().map(|&t| exclude_s.iter().all(|&s| (t - s).abs() > TONE_GUARD_S)).collect();
+        let kept = keep.iter().filter(|k| **k).count().max(1);
+        let mean = d.pressure_pa.iter().zip(&keep).filter(|x| *x.1).map(|x| x.0).sum::<f64>() / kept as f64;
+        let len = (2 * n).next_power_of_two();
+        let mut buf: Vec<rustfft::num_complex::Complex<f64>> = (0..len)
+            .map(|i| {
+                let x = if i < n && keep[i] {
+                    let w = 0.5 - 0.5 * (std::f64::consts::TAU * i as f64 / (n - 1) as f64).cos();
+                    (d.pressure_pa[i] - mean) * w
+                } else {
+                    0.0
+                };
+                rustfft::num_complex::Complex::new(x, 0.0)
+            })
+            .collect();
+        rustfft::FftPlanner::new().plan_fft_forward(len).process(&mut buf);
+        let df = 1.0 / (len as f64 * d.dt_s);
+        let power: Vec<f64> = buf[..len / 2].iter().map(|c| c.norm_sqr()).collect();
+        let hi_hz = TONE_BAND_HZ.1.min(0.45 / d.dt_s);
+        let block = ((Self::BLOCK_HZ / df).round() as usize).max(1);
+        let half = (TONE_FLOOR_HZ / df).round() as usize;
+        let first_block = (TONE_BAND_HZ.0 / df) as usize / block;
+        let last_block = ((hi_hz / df) as usize / block).min(power.len() / block);
+        let mut scratch = Vec::with_capacity(2 * half + 1);
+        let floor = (first_block..=last_block)
+            .map(|b| {
+                let c = b * block + block / 2;
+                scratch.clear();
+                scratch.extend_from_slice(&power[c.saturating_sub(half)..(c + half + 1).min(power.len())]);
+                median_in_place(&mut scratch).max(1e-300)
+            })
+            .collect();
+        Some(Self { df, power, floor, block, first_block, hi_hz, floor_bins: 2 * half + 1 })
+    }
+
+    /// The strongest tone among the band's bins at frequencies `keep` accepts, with its p-value over
+    /// them. For Gaussian noise a bin's power is exponential and the floor, the median, is ln 2 times its
+    /// mean, but estimated from the window's m independent bins (zero-padding to twice the length makes
+    /// neighbours alike: half the bins are independent), and a floor a few per cent low would make a noise
+    /// bin look like a tone: so a bin's ratio r exceeds x with probability (1 + x ln 2 / m')^(−m'), the tail
+    /// of a power over a floor estimated with m' = m/2 degrees of freedom (the median's efficiency, about
+    /// half the mean's), rather than exp(−x ln 2). Bonferroni over the independent bins searched.
+    fn strongest(&self, keep: impl Fn(f64) -> bool) -> Option<Tone> {
+        let lo = (TONE_BAND_HZ.0 / self.df).ceil() as usize;
+        let hi = ((self.hi_hz / self.df) as usize).min(self.power.len() - 1);
+        let mut best: Option<(usize, f64)> = None;
+        let mut bins = 0usize;
+        for k in lo..=hi {
+            if !keep(k as f64 * self.df) {
+                continue;
+            }
+            bins += 1;
+            let Some(&floor) = self.floor.get((k / self.block).saturating_sub(self.first_block)) else { continue };
+            let r = self.power[k] / floor;
+            if best.is_none_or(|x| r > x.1) {
+                best = Some((k, r));
+            }
+        }
+        let (k, ratio) = best?;
+        let independent = (bins / 2).max(1) as f64;
+        let m = (self.floor_bins as f64 / 4.0).max(1.0);
+        let tail = (-m * (ratio * std::f64::consts::LN_2 / m).ln_1p()).exp();
+        Some(Tone { f_hz: k as f64 * self.df, ratio, p_value: (independent * tail).min(1.0) })
+    }
+
+    /// The strongest tone in the band away from `avoid` ((Hz, half-width (Hz))).
+    pub fn best(&self, avoid: &[(f64, f64)]) -> Option<Tone> {
+        self.strongest(|f| avoid.iter().all(|&(a, w)| (f - a).abs() > w))
+    }
+
+    /// The strongest tone within `tol_hz` of `f_hz` (its p-value over those bins only).
+    pub fn near(&self, f_hz: f64, tol_hz: f64) -> Option<Tone> {
+        self.strongest(|f| (f - f_hz).abs() <= tol_hz)
+    }
+}
+
+/// The strongest pure tone in the pressure of `d` within [`TONE_BAND_HZ`] ([`TonePeriodogram`]), away
+/// from the frequencies of `avoid` ((Hz, half-width (Hz)): the bars' and the magnets' lines, which the
+/// speed's wander spreads), the stalls `exclude_s` (s) left out. `None` without 1000 samples.
+pub fn tone_scan(d: &DriveSeries, avoid: &[(f64, f64)], exclude_s: &[f64]) -> Option<Tone> {
+    TonePeriodogram::of(d, exclude_s)?.best(avoid)
+}
+
+/// The lines a tone search leaves alone where the bars pass at `bar_hz` (Hz): every harmonic of it in
+/// the band, 0.05 Hz either side. The bars' load is locked to the chain's travel, and the speed loop holds
+/// the speed so steady that these lines are tones too (DEM and surrogate alike: 0.005–0.02 Hz wide over
+/// 600 s, hundreds of times their floor).
+pub fn bar_lines(bar_hz: f64) -> Vec<(f64, f64)> {
+    if bar_hz.is_nan() || bar_hz <= 0.5 {
+        return Vec::new();
+    }
+    (1..).map(|k| k as f64 * bar_hz).take_while(|&f| f < TONE_BAND_HZ.1 + 1.0).map(|f| (f, 0.05)).collect()
+}
+
+/// Samples this close to a stall are left out of a [`tone`] (s).
+pub const TONE_GUARD_S: f64 = 3.0;
 
 /// P(X ≥ k) for X Poisson with mean `mu`.
 pub fn poisson_upper(k: usize, mu: f64) -> f64 {
@@ -347,5 +546,138 @@ mod tests {
         let slow = steady_with(&[0.0906, 0.0598, 0.0253, 0.0283, 0.0326]);
         assert!(!missing_edge(&slow, 10));
         assert!(!spurious_edge(&slow, 12));
+    }
+
+    /// A trial at 90 rpm (12 magnets: 55.6-ms intervals) from t = 0 to 120 s, the drive logged at 100 Hz,
+    /// with the chain held still for 0.15 s from each of `stalls` (s), surging at 270 rpm for 0.1 s after,
+    /// the pressure at 8 MPa while held; and a missing edge at 90 s.
+    fn trial_with_stalls(stalls: &[f64]) -> Observed {
+        let held = |t: f64| stalls.iter().any(|&s| t >= s && t < s + 0.15);
+        let surge = |t: f64| stalls.iter().any(|&s| t >= s + 0.15 && t < s + 0.25);
+        let rpm_at = |t: f64| {
+            if held(t) {
+                0.0
+            } else if surge(t) {
+                270.0
+            } else {
+                90.0
+            }
+        };
+        // Edges where the wheel's angle (integrated at 0.1 ms) crosses each twelfth of a turn.
+        let (mut edges, mut revs, mut t, mut missing) = (Vec::new(), 0.0f64, 0.0, false);
+        let mut next = 1.0 / 12.0;
+        while t < 120.0 {
+            revs += rpm_at(t) / 60.0 * 1e-4;
+            t += 1e-4;
+            if revs >= next {
+                next += 1.0 / 12.0;
+                if t >= 90.0 && !missing {
+                    missing = true;
+                } else {
+                    edges.push(t);
+                }
+            }
+        }
+        let ts: Vec<f64> = (0..12_000).map(|i| i as f64 * 0.01).collect();
+        Observed {
+            angle_deg: 117.0,
+            rake_bars: 10,
+            billets: 200,
+            setpoint_rpm: Some(90.0),
+            chain_start_s: 0.0,
+            teeth: 11,
+            magnets: 12,
+            travel_per_rev_m: 11.0 * 0.0508,
+            bars: Vec::new(),
+            hall_s: edges,
+            drive: Some(DriveSeries {
+                dt_s: 0.01,
+                pressure_pa: ts.iter().map(|&t| if held(t) { 8e6 } else { 4e5 }).collect(),
+                valve: vec![0.5; ts.len()],
+                rpm: ts.iter().map(|&t| rpm_at(t)).collect(),
+                t_s: ts,
+            }),
+            end_s: 120.0,
+            wheel_revs: Vec::new(),
+            stopped_at_s: None,
+        }
+    }
+
+    /// A tone of 1 kPa at 20 Hz in white noise of 20 kPa (σ) over 600 s at 100 Hz: the lock-in's noise
+    /// amplitude has a root mean square of 2σ/√N ≈ 164 Pa (each component's sd √2·σ/√N); the tone comes out
+    /// within 3 of those, the noise within 25 % (30 frequencies: its mean square to ±18 %); the samples near
+    /// a stall (a 2-MPa spike) are left out.
+    #[test]
+    fn a_tone_is_found_by_lock_in_away_from_stalls() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let n = 60_000;
+        let t: Vec<f64> = (0..n).map(|i| i as f64 * 0.01).collect();
+        let mut p: Vec<f64> = t
+            .iter()
+            .map(|&t| {
+                let z: f64 = rng.sample(rand_distr::StandardNormal);
+                4e5 + 1000.0 * (std::f64::consts::TAU * 20.0 * t).sin() + 2e4 * z
+            })
+            .collect();
+        for x in &mut p[30_000..30_020] {
+            *x = 2e6;
+        }
+        let d = DriveSeries { dt_s: 0.01, valve: vec![0.5; n], rpm: vec![90.0; n], t_s: t, pressure_pa: p };
+        let expected_noise = 2.0 * 2e4 / (n as f64 - 600.0).sqrt();
+        let (a, noise) = tone(&d, 20.0, &[300.1]).expect("enough samples");
+        assert!((noise / expected_noise - 1.0).abs() < 0.25, "{noise} against {expected_noise}");
+        assert!((a - 1000.0).abs() < 3.0 * expected_noise, "{a}");
+        let (off, _) = tone(&d, 23.3, &[300.1]).expect("enough samples");
+        assert!(off < 3.0 * expected_noise, "{off}");
+        let (with_stall, _) = tone(&d, 20.0, &[]).expect("enough samples");
+        assert!((with_stall - a).abs() > 1.0, "the spike moves the lock-in when not left out");
+        assert!(tone(&d, 20.0, &(0..600).map(f64::from).collect::<Vec<_>>()).is_none());
+    }
+
+    /// The whole-record scan finds a 1-kPa tone at 23.31 Hz in 20 kPa of white noise over 600 s, to within a
+    /// bin: with a Hann window its bin's power is a² N / (6 σ²) = 25 times the noise's mean (36 times the
+    /// median floor), where noise alone reaches ln(18 000)/ln 2 ≈ 14 over the band's bins. Noise alone
+    /// gives no significant tone; an avoided line is not reported.
+    #[test]
+    fn the_tone_scan_finds_a_weak_phase_locked_line() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
+        let n = 60_000;
+        let t: Vec<f64> = (0..n).map(|i| i as f64 * 0.01).collect();
+        let noise: Vec<f64> = (0..n).map(|_| 2e4 * rng.sample::<f64, _>(rand_distr::StandardNormal)).collect();
+        let with = |a: f64, f: f64| DriveSeries {
+            dt_s: 0.01,
+            valve: vec![0.5; n],
+            rpm: vec![90.0; n],
+            pressure_pa: t
+                .iter()
+                .zip(&noise)
+                .map(|(&t, z)| 4e5 + a * (std::f64::consts::TAU * f * t).sin() + z)
+                .collect(),
+            t_s: t.clone(),
+        };
+        let found = tone_scan(&with(1000.0, 23.31), &[], &[]).expect("samples");
+        assert!((found.f_hz - 23.31).abs() < 0.002, "{found:?}");
+        assert!(found.p_value < 1e-4, "{found:?}");
+        let none = tone_scan(&with(0.0, 23.31), &[], &[]).expect("samples");
+        assert!(none.p_value > 0.01, "{none:?}");
+        let avoided = tone_scan(&with(1000.0, 23.31), &[(23.3, 0.2)], &[]).expect("samples");
+        assert!((avoided.f_hz - 23.31).abs() > 0.2 && avoided.p_value > 0.01, "{avoided:?}");
+        let lines = bar_lines(4.125);
+        assert!((lines[0].0 - 4.125).abs() < 1e-12 && (lines[3].0 - 16.5).abs() < 1e-12, "{lines:?}");
+    }
+
+    /// Stalls are counted once each (the surge after one is part of it, and so is a second within 2 s),
+    /// and a missing edge is not one.
+    #[test]
+    fn stalls_are_counted_once_each() {
+        let obs = trial_with_stalls(&[30.0, 31.0, 60.0]);
+        let h = hall_stats(&obs);
+        assert_eq!(h.stalls.len(), 2, "{:?}", h.stalls);
+        assert!((h.stalls[0] - 30.0).abs() < 0.1 && (h.stalls[1] - 60.0).abs() < 0.1, "{:?}", h.stalls);
+        assert_eq!(h.long, 1, "the missing edge at 90 s");
+        assert!((h.span_s - 117.0).abs() < 0.1, "{}", h.span_s);
+        assert!(hall_stats(&trial_with_stalls(&[])).stalls.is_empty());
     }
 }

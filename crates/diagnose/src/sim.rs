@@ -90,6 +90,8 @@ pub struct Reference {
     pub short_rate: f64,
     /// Intervals over all runs.
     pub intervals: usize,
+    /// Stalls per second of running (Jeffreys estimate: (stalls + ½)/span over all runs; 1/s).
+    pub stall_rate_per_s: f64,
     /// Robust jitter of the interval ratio, mean over runs.
     pub jitter: f64,
     /// The pressure's line ratios (power over local floor) per bin over the runs.
@@ -158,6 +160,8 @@ impl Reference {
         let intervals: usize = halls.iter().map(|h| h.intervals).sum();
         let long: usize = halls.iter().map(|h| h.long).sum();
         let short: usize = halls.iter().map(|h| h.short).sum();
+        let stalls: usize = halls.iter().map(|h| h.stalls.len()).sum();
+        let span: f64 = halls.iter().map(|h| h.span_s).sum();
         let jit: Vec<f64> = halls.iter().filter(|h| h.intervals > 0).map(|h| h.jitter).collect();
         let spectrum = (!ratios.is_empty() && ratios.iter().all(|r| r.len() == freqs.len())).then(|| {
             let k = ratios.len() as f64;
@@ -184,6 +188,7 @@ impl Reference {
             long_rate: (long as f64 + 0.5) / (intervals as f64 + 1.0),
             short_rate: (short as f64 + 0.5) / (intervals as f64 + 1.0),
             intervals,
+            stall_rate_per_s: (stalls as f64 + 0.5) / span.max(1.0),
             jitter: if jit.is_empty() { 0.0 } else { jit.iter().sum::<f64>() / jit.len() as f64 },
             spectrum,
             leakage,

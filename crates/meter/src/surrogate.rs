@@ -964,6 +964,36 @@ pub struct VibrationEffect {
     pub log_scale: f64,
     /// Bars of the DEM runs it was fitted to.
     pub bars: usize,
+    /// The load ripple it puts on the bars (a box's: absent, none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ripple: Option<RippleEffect>,
+}
+
+/// The bars' load ripple of a shaken box: the bed passes the box's motion on to the bars that rake
+/// through it, a force F·sin(2π f t) with F = `force_n_per_mm` · (A / 1 mm) · (f / 20 Hz)^`frequency_exponent`
+/// for a vibration of amplitude A at frequency f, while the chain runs through a filled box. The DEM's
+/// bar force is too noisy to show it, but the drive's speed and pressure do (the plant filters the
+/// contacts' noise): it is calibrated from the pressure's line at f in runs of the DEM twin, through the
+/// drive's own response to a force ripple.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RippleEffect {
+    /// Force amplitude per millimetre of box amplitude at 20 Hz (N/mm).
+    pub force_n_per_mm: f64,
+    /// How it grows with the frequency (exponent of f / 20 Hz).
+    pub frequency_exponent: f64,
+    /// DEM runs it was fitted to.
+    pub runs: usize,
+}
+
+impl RippleEffect {
+    /// The ripple's force amplitude for a box vibration of `amplitude_m` (m) at `frequency_hz` (Hz) (N).
+    pub fn force_n(&self, amplitude_m: f64, frequency_hz: f64) -> f64 {
+        if !(amplitude_m > 0.0 && frequency_hz > 0.0) {
+            return 0.0;
+        }
+        self.force_n_per_mm * amplitude_m / 1e-3 * (frequency_hz / 20.0).powf(self.frequency_exponent)
+    }
 }
 
 impl VibrationEffect {

@@ -70,6 +70,8 @@ pub struct SurrogateMeter {
     carried: VecDeque<u32>,
     /// A billet's mass over the baseline billet's.
     mass_ratio: f64,
+    /// A shaken box's load ripple on the bars: force amplitude (N) and angular frequency (rad/s).
+    ripple: Option<(f64, f64)>,
 }
 
 impl SurrogateMeter {
@@ -83,6 +85,13 @@ impl SurrogateMeter {
         let to_top_m = top - device.counting_s_m;
         let fluctuation = model.bar_force.fluctuation_at(config.chain.angle_deg);
         let phase = PhaseBySpeed::at_angle(&model.bar_force.phase_by_design, config.chain.angle_deg);
+        let ripple = match (&config.extensions.box_vibration, &model.extensions.box_vibration) {
+            (Some(b), Some(e)) => e
+                .ripple
+                .map(|r| (r.force_n(b.amplitude_m, b.frequency_hz), std::f64::consts::TAU * b.frequency_hz))
+                .filter(|r| r.0 > 0.0),
+            _ => None,
+        };
         let mass_ratio = {
             let mut base = config.clone();
             base.extensions = Default::default();
@@ -113,6 +122,7 @@ impl SurrogateMeter {
             baseline: Baseline::of(config),
             carried: VecDeque::new(),
             mass_ratio,
+            ripple,
         })
     }
 
@@ -247,7 +257,9 @@ impl MeterModel for SurrogateMeter {
             });
             // The fluctuation is of billets' forces on the bar: it scales with a billet's mass, as the DEM's
             // does (40-mm billets: its spread 0.82 of the 50-mm ones'; 60-mm: the chatter's intensity 1.6 ×).
-            self.mean_load_n(chain.speed_mps) * periodic + self.mass_ratio * fluctuation
+            // A shaken box's ripple, in phase with the box's motion A·sin(2π f t).
+            let ripple = self.ripple.map_or(0.0, |(f, w)| f * (w * self.t).sin());
+            self.mean_load_n(chain.speed_mps) * periodic + self.mass_ratio * fluctuation + ripple
         } else {
             0.0
         };

@@ -3,7 +3,7 @@
 //! Prints per mechanism how often the cause was named with its parameters within ±25 % and a positive
 //! held-out gain (hits), and for the null how often anything was claimed (false alarms).
 //!
-//! `cargo run --release -p canetwin-diagnose-sweep -- [-v] [--duration S] [SEEDS] [MECHANISM ...]`
+//! `cargo run --release -p canetwin-diagnose-sweep -- [-v] [--duration S] [--write DIR] [SEEDS] [MECHANISM ...]`
 //!
 //! `--duration S` runs every truth trial for S seconds of simulated time instead of the test's own length
 //! ([`TruthRun::for_mechanism`]).
@@ -27,6 +27,16 @@ fn main() {
                 std::process::exit(2);
             }
         }
+        args.drain(i..i + 2);
+    }
+    // `--write DIR`: each truth trial also written to DIR/MECHANISM-sSEED (for a look with `diagnose`).
+    let mut write: Option<std::path::PathBuf> = None;
+    if let Some(i) = args.iter().position(|a| a == "--write") {
+        let Some(dir) = args.get(i + 1).cloned() else {
+            eprintln!("error: --write needs a folder");
+            std::process::exit(2);
+        };
+        write = Some(dir.into());
         args.drain(i..i + 2);
     }
     let seeds: u64 = args.first().and_then(|s| s.parse().ok()).unwrap_or(10);
@@ -63,9 +73,13 @@ fn main() {
             if let Some(d) = duration {
                 run.duration_s = d;
             }
-            let d = match truth_trial(&setup, &truth, &run)
-                .and_then(|t| diagnose_trial(&t, &setup, &surrogate, &Options::default()))
+            let trial = truth_trial(&setup, &truth, &run);
+            if let (Some(dir), Ok(t)) = (&write, &trial)
+                && let Err(e) = t.write(dir.join(format!("{m}-s{seed}")))
             {
+                eprintln!("{m} seed {seed}: writing the trial: {e}");
+            }
+            let d = match trial.and_then(|t| diagnose_trial(&t, &setup, &surrogate, &Options::default())) {
                 Ok(d) => d,
                 Err(e) => {
                     eprintln!("{m} seed {seed}: {e}");
@@ -77,7 +91,13 @@ fn main() {
                 d.discrepancies.iter().filter(|x| x.significant).map(|x| x.dimension).collect();
             if verbose {
                 let line = |v: &[canetwin_diagnose::Discrepancy]| {
-                    v.iter().map(|x| format!("{}={:.2e}", x.dimension, x.p_value)).collect::<Vec<_>>().join(" ")
+                    v.iter()
+                        .map(|x| match x.line_hz {
+                            Some(f) => format!("{}={:.2e}@{f:.3}Hz", x.dimension, x.p_value),
+                            None => format!("{}={:.2e}", x.dimension, x.p_value),
+                        })
+                        .collect::<Vec<_>>()
+                        .join(" ")
                 };
                 eprintln!("{m} seed {seed}: p {}", line(&d.discrepancies));
                 if !d.residual.is_empty() {
