@@ -212,3 +212,53 @@ fn the_paper_table_is_diagnosed_against_the_device_sq() {
     assert!(j["table"]["baseline_rmse"].as_f64().unwrap() > 0.0);
     assert!(std::fs::read_to_string(d.join("report.md")).unwrap().contains("wang2022_edem"));
 }
+
+/// `calibrate --box-ripple` on surrogate twin trials recovers the surrogate's own ripple: a shaken box at
+/// 2 mm and 20 Hz and at 1.5 mm and 12 Hz (300 s each: their lines stand 5–8 times above the lock-in's
+/// noise, so the force per millimetre comes back to about ±15 %, tolerance 25 %, and the frequency
+/// exponent from two frequencies to about ±0.4, tolerance 0.8), beside a trial without a box vibration,
+/// which is reported and not fitted. The twin writes overlay.toml only where extensions were on.
+#[test]
+fn calibrate_box_ripple_recovers_the_surrogates_own_ripple() {
+    let d = tmp("ripple");
+    let mut trials = Vec::new();
+    for (name, overlay) in [
+        ("a", Some("[box_vibration]\namplitude_m = 0.002\nfrequency_hz = 20.0\n")),
+        ("b", Some("[box_vibration]\namplitude_m = 0.0015\nfrequency_hz = 12.0\n")),
+        ("none", None),
+    ] {
+        let dir = d.join(name);
+        let mut extra = vec!["--duration".to_string(), "300".into(), "--angle".into(), "117".into()];
+        if let Some(text) = overlay {
+            let path = d.join(format!("{name}.toml"));
+            std::fs::write(&path, text).unwrap();
+            extra.extend(["--overlay".to_string(), path.display().to_string()]);
+        }
+        twin_trial(&dir, &extra.iter().map(String::as_str).collect::<Vec<_>>());
+        assert_eq!(dir.join("overlay.toml").exists(), overlay.is_some(), "{name}");
+        trials.push(dir);
+    }
+    let embedded =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/surrogate.toml")).unwrap();
+    let truth = canetwin_meter::surrogate::SurrogateFile::parse("embedded", &embedded).unwrap();
+    let r0 = truth.extensions.box_vibration.as_ref().and_then(|b| b.ripple).expect("the embedded file has a ripple");
+    let out = d.join("surrogate.toml");
+    std::fs::write(&out, &embedded).unwrap();
+    let o = bin().args(["calibrate", "--out"]).arg(&out).arg("--box-ripple").args(&trials).output().unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}{stdout}", String::from_utf8_lossy(&o.stderr));
+    assert!(stdout.contains("| none |"), "the trial without a box vibration is reported: {stdout}");
+    let text = std::fs::read_to_string(&out).unwrap();
+    assert!(text.starts_with('#'), "the header comments stay");
+    let fitted = canetwin_meter::surrogate::SurrogateFile::parse("fitted", &text).unwrap();
+    let r = fitted.extensions.box_vibration.as_ref().and_then(|b| b.ripple).expect("a ripple");
+    assert_eq!(r.runs, 2);
+    assert!((r.force_n_per_mm / r0.force_n_per_mm - 1.0).abs() < 0.25, "{r:?} against {r0:?}\n{stdout}");
+    assert!((r.frequency_exponent - r0.frequency_exponent).abs() < 0.8, "{r:?} against {r0:?}\n{stdout}");
+    // Nothing to fit to: a clear error, the file left alone.
+    std::fs::write(&out, &embedded).unwrap();
+    let o = bin().args(["calibrate", "--out"]).arg(&out).arg("--box-ripple").arg(&trials[2]).output().unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no trial folder with a box vibration"));
+    assert_eq!(std::fs::read_to_string(&out).unwrap(), embedded);
+}

@@ -9,7 +9,8 @@
 //!    drive, the Hall sensor and the built-in controller, several seeds, so that the simulation's own spread
 //!    is known. Each counted bar's count distribution is the surrogate's, conditioned on that bar's own inputs
 //!    (speed, billets in the box, the previous count), so the fill tests are exact; the drive and sensor
-//!    tests compare with the baseline runs. Dimensions: `totals`, `bar_index`, `time`, `sprocket_phase`,
+//!    tests compare with the baseline runs (and `drive_spectrum` also looks for a pure tone over the whole
+//!    record: [`signals::TonePeriodogram`]). Dimensions: `totals`, `bar_index`, `time`, `sprocket_phase`,
 //!    `hall_intervals`, `drive_spectrum`, `speed_vs_load`, `load_level` (the pressure's level: the load of what
 //!    the bars carry; an addition to the spec's list) and `conditions` for condition tables. Each test's
 //!    level is the family's 5 % split over the dimensions tested (Bonferroni).

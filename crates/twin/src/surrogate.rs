@@ -8,7 +8,7 @@
 //! them out of the box; they leave over the top sprocket when the bar gets there. A feed (the meter's
 //! `[feed]`: rate or level) refills the box.
 //!
-//! The bars' load on the drive, while the chain runs, has three parts:
+//! The bars' load on the drive, while the chain runs, has these parts:
 //! - the calibrated mean force for what the bars carry (the mean count of the last loop of counted bars,
 //!   each billet weighed by its mass against the calibrated billet's), the box level, the chain's speed, the
 //!   angle and the feed ([`canetwin_meter::carried_load`]; the box level alone in a file calibrated before
@@ -18,7 +18,9 @@
 //! - plus the calibrated fluctuation at that angle, scaled by the billet's mass against the calibrated
 //!   billet's: a slow Ornstein–Uhlenbeck part and a fast white part, drawn from their own random stream so
 //!   that the counts' draws do not depend on them. The fluctuation is not clipped at zero (that would raise
-//!   the mean): a bar pushed along by the billets is a negative load for an instant.
+//!   the mean): a bar pushed along by the billets is a negative load for an instant;
+//! - plus, with a box vibration of amplitude A at frequency f, its calibrated ripple F·sin(2π f t)
+//!   ([`canetwin_meter::surrogate::RippleEffect`]): the shaken bed passes the box's motion on to the bars.
 
 use crate::meter::{MeterEvents, MeterModel};
 use canetwin_meter::bar_phase::PhaseBySpeed;
