@@ -490,7 +490,7 @@ pub fn write_outputs(p: &Prepared, o: &TwinOutcome, out: &Path, threads: usize) 
     let trial = p.trial(o, &sha);
     trial.write(out)?;
     // What the twin had on, beside the trial (provenance; not a trial file, which readers leave alone):
-    // `canetwin calibrate --jams` reads it.
+    // `canetwin calibrate --box-ripple` reads it.
     let ext = &p.meter.config.extensions;
     if !ext.is_empty() {
         crate::output::write_atomic(&out.join(OVERLAY_FILE), ext.to_toml().as_bytes())?;

@@ -71,9 +71,9 @@ impl View {
         Self { hall: hall_stats(&o), spectrum, leakage, level, rpm: o.mean_rpm(), bars: o.bars, drive: o.drive }
     }
 
-    /// The strongest pure tone in this part's pressure ([`tone_scan`]), away from the bars' and the
-    /// magnets' lines of `model`'s device at this part's speed and from `explained` (a line a candidate
-    /// accounts for, with its harmonics folded into the band), the stalls left out.
+    /// The strongest pure tone in this part's pressure ([`TonePeriodogram`]), away from the bars' lines
+    /// of `model`'s device and from `explained` (a line a candidate accounts for: [`Self::tone_avoid`]), the
+    /// stalls left out.
     pub fn tone(&self, model: &Model<'_>, explained: Option<f64>) -> Option<Tone> {
         let pg = self.tone_periodogram()?;
         pg.best(&self.tone_avoid(model, &pg, explained))
@@ -86,8 +86,8 @@ impl View {
 
     /// What a tone search of `pg` (this part's) leaves alone: the harmonics of the bars' passing
     /// ([`bar_lines`]; the tooth frequency among them), at the bar frequency `pg` shows (its line at the
-    /// tooth frequency within 2 % of the speed's; the DEM twin's bars pass 0.4 % slower than z·n/60 over
-    /// 4 links says), and `explained` with its harmonics (folded into the band) and their sidebands at up
+    /// tooth frequency within 2 % of the speed's: at 90 rpm the twin's bars, DEM and surrogate alike,
+    /// pass at 4.110 Hz, 0.4 % below z·n/60 over 4 links), and `explained` with its harmonics (folded into the band) and their sidebands at up
     /// to ± four bar frequencies, 0.05 Hz either side: the bars raking through a shaken bed modulate its
     /// ripple (DEM, 1.5 mm at 20 Hz: tones at 11.78, 15.89, 20.00 and 24.11 Hz, the lower ones raised by
     /// the drive's resonance near 11 Hz), so the strongest tone may be a sideband, and a fitted ripple

@@ -303,7 +303,7 @@ fn tests(
             .fold((0.0f64, 1.0f64, f64::NAN), |a, b| if b.1 < a.1 { b } else { a });
         let p = (s.freqs_hz.len() as f64 * p_bin).min(1.0);
         let bar_hz = candidates::bar_passing_hz(model, view.rpm);
-        // And the whole record's strongest pure tone away from the bars' and magnets' lines (a shaken
+        // And the whole record's strongest pure tone away from the bars' lines (a shaken
         // box's ripple, phase-locked to the box, is too weak for 5-s segments): the smaller p, doubled.
         let tone = view.tone(model, explained_line).filter(|t| t.p_value < p);
         dims.push(match tone {

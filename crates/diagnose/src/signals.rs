@@ -137,12 +137,11 @@ pub fn hall_log_likelihood(s: &HallStats, long_rate: f64, short_rate: f64) -> f6
 /// (Pa). A box vibration's ripple is phase-locked to the box, so it is one line however the chain's speed
 /// wanders. `None` with fewer than 1000 samples left.
 pub fn tone(d: &DriveSeries, f_hz: f64, exclude_s: &[f64]) -> Option<(f64, f64)> {
-    let keep: Vec<usize> =
-        (0..d.t_s.len()).filter(|&i| exclude_s.iter().all(|&t| (d.t_s[i] - t).abs() > TONE_GUARD_S)).collect();
+    let (mask, mean) = away_from_stalls(d, exclude_s);
+    let keep: Vec<usize> = (0..mask.len()).filter(|&i| mask[i]).collect();
     if keep.len() < 1000 {
         return None;
     }
-    let mean = keep.iter().map(|&i| d.pressure_pa[i]).sum::<f64>() / keep.len() as f64;
     let lock = |f: f64| {
         let w = std::f64::consts::TAU * f;
         let (mut c, mut s) = (0.0, 0.0);
@@ -157,6 +156,15 @@ pub fn tone(d: &DriveSeries, f_hz: f64, exclude_s: &[f64]) -> Option<(f64, f64)>
     let noise2: f64 = offsets.iter().flat_map(|&o| [lock(f_hz - o).powi(2), lock(f_hz + o).powi(2)]).sum::<f64>()
         / (2 * offsets.len()) as f64;
     Some((lock(f_hz), noise2.sqrt()))
+}
+
+/// Which samples of `d` lie further than [`TONE_GUARD_S`] from each of `exclude_s` (s), and their mean
+/// pressure (Pa).
+fn away_from_stalls(d: &DriveSeries, exclude_s: &[f64]) -> (Vec<bool>, f64) {
+    let keep: Vec<bool> = d.t_s.iter().map(|&t| exclude_s.iter().all(|&s| (t - s).abs() > TONE_GUARD_S)).collect();
+    let kept = keep.iter().filter(|k| **k).count().max(1);
+    let mean = d.pressure_pa.iter().zip(&keep).filter(|x| *x.1).map(|x| x.0).sum::<f64>() / kept as f64;
+    (keep, mean)
 }
 
 /// The strongest pure tone of a record: a line one whole-record periodogram bin wide.
@@ -207,9 +215,7 @@ impl TonePeriodogram {
         if n < 1000 || d.dt_s.is_nan() || d.dt_s <= 0.0 {
             return None;
         }
-        let keep: Vec<bool> = d.t_s.iter().map(|&t| exclude_s.iter().all(|&s| (t - s).abs() > TONE_GUARD_S)).collect();
-        let kept = keep.iter().filter(|k| **k).count().max(1);
-        let mean = d.pressure_pa.iter().zip(&keep).filter(|x| *x.1).map(|x| x.0).sum::<f64>() / kept as f64;
+        let (keep, mean) = away_from_stalls(d, exclude_s);
         let len = (2 * n).next_power_of_two();
         let mut buf: Vec<rustfft::num_complex::Complex<f64>> = (0..len)
             .map(|i| {
@@ -283,13 +289,6 @@ impl TonePeriodogram {
     }
 }
 
-/// The strongest pure tone in the pressure of `d` within [`TONE_BAND_HZ`] ([`TonePeriodogram`]), away
-/// from the frequencies of `avoid` ((Hz, half-width (Hz)): the bars' and the magnets' lines, which the
-/// speed's wander spreads), the stalls `exclude_s` (s) left out. `None` without 1000 samples.
-pub fn tone_scan(d: &DriveSeries, avoid: &[(f64, f64)], exclude_s: &[f64]) -> Option<Tone> {
-    TonePeriodogram::of(d, exclude_s)?.best(avoid)
-}
-
 /// The lines a tone search leaves alone where the bars pass at `bar_hz` (Hz): every harmonic of it in
 /// the band, 0.05 Hz either side. The bars' load is locked to the chain's travel, and the speed loop holds
 /// the speed so steady that these lines are tones too (DEM and surrogate alike: 0.005–0.02 Hz wide over
@@ -301,7 +300,7 @@ pub fn bar_lines(bar_hz: f64) -> Vec<(f64, f64)> {
     (1..).map(|k| k as f64 * bar_hz).take_while(|&f| f < TONE_BAND_HZ.1 + 1.0).map(|f| (f, 0.05)).collect()
 }
 
-/// Samples this close to a stall are left out of a [`tone`] (s).
+/// Samples this close to a stall are left out of a [`tone`] and a [`TonePeriodogram`] (s).
 pub const TONE_GUARD_S: f64 = 3.0;
 
 /// P(X ≥ k) for X Poisson with mean `mu`.
@@ -657,12 +656,13 @@ mod tests {
                 .collect(),
             t_s: t.clone(),
         };
-        let found = tone_scan(&with(1000.0, 23.31), &[], &[]).expect("samples");
+        let scan = |d: DriveSeries, avoid: &[(f64, f64)]| TonePeriodogram::of(&d, &[]).and_then(|pg| pg.best(avoid));
+        let found = scan(with(1000.0, 23.31), &[]).expect("samples");
         assert!((found.f_hz - 23.31).abs() < 0.002, "{found:?}");
         assert!(found.p_value < 1e-4, "{found:?}");
-        let none = tone_scan(&with(0.0, 23.31), &[], &[]).expect("samples");
+        let none = scan(with(0.0, 23.31), &[]).expect("samples");
         assert!(none.p_value > 0.01, "{none:?}");
-        let avoided = tone_scan(&with(1000.0, 23.31), &[(23.3, 0.2)], &[]).expect("samples");
+        let avoided = scan(with(1000.0, 23.31), &[(23.3, 0.2)]).expect("samples");
         assert!((avoided.f_hz - 23.31).abs() > 0.2 && avoided.p_value > 0.01, "{avoided:?}");
         let lines = bar_lines(4.125);
         assert!((lines[0].0 - 4.125).abs() < 1e-12 && (lines[3].0 - 16.5).abs() < 1e-12, "{lines:?}");
