@@ -100,6 +100,11 @@ pub struct Args {
     /// twin wrote in it (the folders without one are reported, not fitted). No DEM runs.
     #[arg(long = "box-ripple", value_name = "TRIAL_DIR", num_args = 1..)]
     box_ripple: Vec<PathBuf>,
+    /// Calibrate the billets' angle of repose into the surrogate file `--out` (its `[repose]`) from these
+    /// output folders of `canetwin repose` (`tools/repose-design/run.sh`): each one's `summary.json` angle
+    /// (the slice method) and the extensions in its `overlay.toml` (none: the baseline billets). No DEM runs.
+    #[arg(long, value_name = "REPOSE_DIR", num_args = 1..)]
+    repose: Vec<PathBuf>,
 }
 
 /// `--feed-levels` values: a level of at least 1 billet, or `none`.
@@ -393,6 +398,9 @@ pub fn run(a: Args) -> Result<()> {
     if !a.box_ripple.is_empty() {
         return crate::calibrate_ext::calibrate_box_ripple(&a.out, &a.box_ripple);
     }
+    if !a.repose.is_empty() {
+        return crate::calibrate_ext::calibrate_repose(&a.out, &a.repose, base.config.billets.length_m);
+    }
     if a.extensions {
         let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
         return crate::calibrate_ext::calibrate_extensions(
@@ -621,6 +629,7 @@ fn calibrate(a: &Args, base: &canetwin_meter::config::Loaded<SeedFillingConfig>)
         bar_force,
         design,
         extensions: Default::default(),
+        repose: None,
     };
     if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         ensure_dir(dir)?;

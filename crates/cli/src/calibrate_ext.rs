@@ -6,7 +6,7 @@ use crate::fill::run_into;
 use crate::output::{ensure_dir, write_atomic};
 use crate::progress;
 use anyhow::{Context, Result, bail};
-use canetwin_meter::config::{Loaded, SeedFillingConfig};
+use canetwin_meter::config::{Loaded, REPOSE_MECHANISMS, SeedFillingConfig};
 use canetwin_meter::extensions::{
     BilletShape, BoxVibration, ChainVibration, DefectiveRakeBar, Extensions, MaterialParameters,
 };
@@ -510,5 +510,117 @@ pub fn calibrate_box_ripple(out: &Path, trials: &[std::path::PathBuf]) -> Result
     let head: String = text.lines().take_while(|l| l.starts_with('#')).map(|l| format!("{l}\n")).collect();
     write_atomic(out, format!("{head}{}", file.to_toml()).as_bytes())?;
     println!("ripple written to {}", out.display());
+    Ok(())
+}
+
+/// The terms of the repose model a run's extensions set: (name, value) for ln f_bb, ln f_bs, ln f_r and
+/// ΔL / 1 cm, in [`canetwin_meter::surrogate::ReposeModel`]'s order; an error for a change the model has no
+/// term for.
+fn repose_terms(ext: &Extensions, base_length_m: f64, dir: &Path) -> Result<[f64; 4]> {
+    let mut x = [0.0; 4];
+    if let Some(m) = &ext.material_parameters {
+        if m.restitution_factor != 1.0 || m.billet_density_kg_m3 > 0.0 {
+            bail!("{}: a restitution or a density change: the repose model has no term for it", dir.display());
+        }
+        x[0] = m.billet_billet_friction_factor.ln();
+        x[1] = m.billet_steel_friction_factor.ln();
+        x[2] = m.rolling_friction_factor.ln();
+    }
+    if let Some(b) = &ext.billet_shape {
+        if b.diameter_mean_m > 0.0 || (b.bent_fraction > 0.0 && b.bend_deg > 0.0) {
+            bail!("{}: a diameter or a bend: the repose model has no term for it", dir.display());
+        }
+        if b.length_m > 0.0 {
+            x[3] = (b.length_m - base_length_m) / 0.01;
+        }
+    }
+    if let Some(other) = ext.active().into_iter().find(|m| !REPOSE_MECHANISMS.contains(m)) {
+        bail!("{}: `{other}` does not change the billets", dir.display());
+    }
+    Ok(x)
+}
+
+/// `canetwin calibrate --repose`: the billets' angle of repose
+/// ([`canetwin_meter::surrogate::ReposeModel`]) fitted by least squares to output folders of
+/// `canetwin repose`, each its `summary.json` angle (slice method) and the extensions of its `overlay.toml`
+/// (none: the baseline billets, `base_length_m` long (m)), and written into the surrogate file `out`'s
+/// `[repose]`. A term the runs do not vary is left out (not calibrated). Prints each run, the fit and its
+/// standard errors.
+pub fn calibrate_repose(out: &Path, dirs: &[std::path::PathBuf], base_length_m: f64) -> Result<()> {
+    use canetwin_meter::surrogate::ReposeModel;
+    let text = std::fs::read_to_string(out)
+        .with_context(|| format!("cannot read {} (calibrate the base model first)", out.display()))?;
+    let mut file = SurrogateFile::parse(&out.display().to_string(), &text).map_err(anyhow::Error::msg)?;
+    let mut runs: Vec<(String, [f64; 4], f64)> = Vec::new();
+    for dir in dirs {
+        let summary = dir.join("summary.json");
+        let s: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(&summary).with_context(|| format!("cannot read {}", summary.display()))?,
+        )
+        .with_context(|| format!("{}: not JSON", summary.display()))?;
+        let Some(angle) = s.get("angle_deg").and_then(serde_json::Value::as_f64).filter(|a| a.is_finite()) else {
+            bail!("{}: no finite `angle_deg` (not a `canetwin repose` summary?)", summary.display());
+        };
+        let overlay = dir.join(crate::twin::OVERLAY_FILE);
+        let ext = if overlay.exists() {
+            Extensions::from_source(&canetwin_dem::config::Source::read(&overlay)?)?
+        } else {
+            Extensions::default()
+        };
+        runs.push((dir.display().to_string(), repose_terms(&ext, base_length_m, dir)?, angle));
+    }
+    let names = ["billet_billet_friction", "billet_steel_friction", "rolling_friction", "length_per_cm"];
+    let varied: Vec<usize> = (0..4).filter(|&k| runs.iter().any(|r| r.1[k] != 0.0)).collect();
+    let p = 1 + varied.len();
+    if runs.len() < p + 1 {
+        bail!("{} runs for {p} coefficients: the fit needs at least {} (to know its spread)", runs.len(), p + 1);
+    }
+    let n = runs.len();
+    let x = nalgebra::DMatrix::from_fn(n, p, |i, j| if j == 0 { 1.0 } else { runs[i].1[varied[j - 1]] });
+    let y = nalgebra::DVector::from_iterator(n, runs.iter().map(|r| r.2));
+    let xtx = x.transpose() * &x;
+    let Some(inv) = xtx.clone().try_inverse() else {
+        bail!(
+            "the runs do not separate the terms {:?} (each needs runs of its own)",
+            varied.iter().map(|&k| names[k]).collect::<Vec<_>>()
+        );
+    };
+    let beta = &inv * x.transpose() * &y;
+    let resid = &y - &x * &beta;
+    let sd = (resid.norm_squared() / (n - p) as f64).sqrt();
+    let se = |j: usize| sd * inv[(j, j)].sqrt();
+    let coef = |k: usize| varied.iter().position(|&v| v == k).map(|j| beta[j + 1]);
+    let model = ReposeModel {
+        angle_deg: beta[0],
+        sd_deg: sd,
+        angle_se_deg: se(0),
+        billet_billet_friction: coef(0),
+        billet_steel_friction: coef(1),
+        rolling_friction: coef(2),
+        length_per_cm: coef(3),
+        runs: n,
+    };
+    println!("run | ln f_bb | ln f_bs | ln f_r | ΔL (cm) | angle (°) | fitted (°)");
+    for (i, r) in runs.iter().enumerate() {
+        let fitted: f64 = (x.row(i) * &beta)[0];
+        println!("{} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} | {fitted:.2}", r.0, r.1[0], r.1[1], r.1[2], r.1[3], r.2);
+    }
+    println!(
+        "θ₀ = {:.2}° ± {:.2}°, one test's spread {sd:.2}° ({n} runs, {} degrees of freedom)",
+        beta[0],
+        se(0),
+        n - p
+    );
+    for (j, &k) in varied.iter().enumerate() {
+        let unit = if k == 3 { "per cm" } else { "per unit of ln factor" };
+        println!("{}: {:.2}° ± {:.2}° {unit}", names[k], beta[j + 1], se(j + 1));
+    }
+    for k in (0..4).filter(|k| !varied.contains(k)) {
+        println!("{}: not varied by the runs, not calibrated", names[k]);
+    }
+    file.repose = Some(model);
+    let head: String = text.lines().take_while(|l| l.starts_with('#')).map(|l| format!("{l}\n")).collect();
+    write_atomic(out, format!("{head}{}", file.to_toml()).as_bytes())?;
+    println!("repose model written to {}", out.display());
     Ok(())
 }

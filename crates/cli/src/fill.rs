@@ -328,6 +328,7 @@ pub fn write_outputs(
             seed: Some(cfg.simulation.seed),
             version: Some(env!("CARGO_PKG_VERSION").to_string()),
         }),
+        repose: None,
     };
     let fills = canetwin_twin::setup::fill_rows(&o.events);
     let trial = Trial { meta, fills, hall: None, drive: None, profile: None, row: None };

@@ -3,9 +3,12 @@
 
 use crate::output::{ensure_dir, write_atomic, write_json};
 use crate::progress;
+use crate::twin::OVERLAY_FILE;
 use anyhow::{Result, bail};
+use canetwin_dem::config::Source;
 use canetwin_dem::math::Real;
 use canetwin_meter::config::{ReposeConfig, ScenarioConfig};
+use canetwin_meter::extensions::Extensions;
 use canetwin_meter::repose::{PileMeasure, run_repose};
 use canetwin_plot::{Chart, Series, SeriesKind};
 use canetwin_trial::reference::WANG2022;
@@ -28,7 +31,12 @@ pub struct Args {
     /// Worker threads of the DEM; default: all cores.
     #[arg(long)]
     threads: Option<usize>,
-    /// Output folder: summary.json, pile_profile.svg, pile.vtk.
+    /// Model extensions that change the billets (`billet_shape`, `material_parameters`) as a TOML
+    /// overlay (`canetwin-overlay/1`, as `diagnose` writes), laid over the configuration's `[extensions]`;
+    /// the extensions in force are also written to the output folder as `overlay.toml`.
+    #[arg(long)]
+    overlay: Option<PathBuf>,
+    /// Output folder: summary.json, pile_profile.svg, pile.vtk (and overlay.toml with extensions on).
     #[arg(long, default_value = "runs/repose")]
     out: PathBuf,
     /// No progress bar.
@@ -52,8 +60,22 @@ pub fn run(a: Args) -> Result<()> {
         l.config.billets.count = b;
     }
     l.config.validate(&l.source)?;
+    if let Some(p) = &a.overlay {
+        let src = Source::read(p)?;
+        let ext = Extensions::from_source(&src)?;
+        l.config = l.config.with_overlay(&ext, &src)?;
+    }
     let cfg = &l.config;
     ensure_dir(&a.out)?;
+    let overlay_path = a.out.join(OVERLAY_FILE);
+    if cfg.extensions.is_empty() {
+        // A stale overlay from an earlier run in the folder would say these billets were changed.
+        if overlay_path.exists() {
+            std::fs::remove_file(&overlay_path)?;
+        }
+    } else {
+        write_atomic(&overlay_path, cfg.extensions.to_toml().as_bytes())?;
+    }
     let pool = progress::rayon_pool(a.threads)?;
     let threads = pool.current_num_threads();
     let pb = progress::bar((cfg.measure.max_time_s * 10.0) as u64, a.quiet, "repose", "ds simulated");
@@ -98,6 +120,7 @@ pub fn run(a: Args) -> Result<()> {
         "paper_physical_mean_deg": phys_mean,
         "slice_minus_edem_deg": p.angle_deg - edem_mean,
         "height_radius_minus_physical_deg": p.angle_height_radius_deg - phys_mean,
+        "extensions": cfg.extensions.active(),
         "config": l.source.path,
         "config_sha256": crate::fill::sha256_hex(&l.source.text),
     });

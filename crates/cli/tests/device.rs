@@ -170,6 +170,65 @@ fn repose_on_a_small_pile_reports_both_methods() {
     assert!(out.join("pile_profile.svg").exists() && out.join("pile.vtk").exists());
 }
 
+/// `repose --overlay`: the billets' friction from an overlay is the configuration's friction times the
+/// factor (the same pile, bit for bit, as a configuration with that friction written in), the extensions
+/// in force are written beside the results, and an overlay of a mechanism that does not change the
+/// billets is an error naming the file and the key.
+#[test]
+fn repose_takes_an_overlay_of_the_billets() {
+    let out = tmp("repose-overlay");
+    std::fs::create_dir_all(&out).unwrap();
+    let overlay = out.join("rough.toml");
+    std::fs::write(
+        &overlay,
+        "format = \"canetwin-overlay/1\"\n[material_parameters]\nbillet_billet_friction_factor = 1.4\n",
+    )
+    .unwrap();
+    let run = |extra: &[&std::ffi::OsStr], dir: &std::path::Path| {
+        let o = bin()
+            .args(["repose", "--billets", "150", "--threads", "2", "--quiet", "--out"])
+            .arg(dir)
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        json(&dir.join("summary.json"))
+    };
+    let with = run(&["--overlay".as_ref(), overlay.as_os_str()], &out.join("with"));
+    assert_eq!(with["extensions"], serde_json::json!(["material_parameters"]));
+    let written = std::fs::read_to_string(out.join("with").join("overlay.toml")).unwrap();
+    assert!(written.contains("billet_billet_friction_factor = 1.4"), "{written}");
+    let text =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/angle_of_repose.toml")).unwrap();
+    let rough = format!("{}", 0.352 * 1.4);
+    let cfg = out.join("rough_config.toml");
+    let replaced = text.replacen("static_friction = 0.352", &format!("static_friction = {rough}"), 1);
+    assert_ne!(replaced, text);
+    std::fs::write(&cfg, replaced).unwrap();
+    let direct = run(&["--config".as_ref(), cfg.as_os_str()], &out.join("direct"));
+    assert_eq!(direct["extensions"], serde_json::json!([]));
+    assert!(!out.join("direct").join("overlay.toml").exists());
+    for k in ["angle_deg", "angle_height_radius_deg", "pile_height_m", "pile_radius_m", "steps"] {
+        assert_eq!(with[k], direct[k], "{k}");
+    }
+    let bad = out.join("shaken.toml");
+    std::fs::write(
+        &bad,
+        "format = \"canetwin-overlay/1\"\n[box_vibration]\namplitude_m = 0.001\nfrequency_hz = 20.0\n",
+    )
+    .unwrap();
+    let o = bin()
+        .args(["repose", "--billets", "150", "--overlay"])
+        .arg(&bad)
+        .arg("--out")
+        .arg(out.join("bad"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("shaken.toml") && err.contains("box_vibration"), "{err}");
+    assert!(!out.join("bad").join("summary.json").exists());
+}
+
 #[test]
 fn bad_input_fails_clearly() {
     let out = tmp("bad");

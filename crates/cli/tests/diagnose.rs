@@ -262,3 +262,67 @@ fn calibrate_box_ripple_recovers_the_surrogates_own_ripple() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("no trial folder with a box vibration"));
     assert_eq!(std::fs::read_to_string(&out).unwrap(), embedded);
 }
+
+/// `calibrate --repose`: repose output folders (summary.json's `angle_deg`, overlay.toml's billets) with
+/// angles laid exactly on θ₀ + c_bb ln f_bb + c_L ΔL/cm give θ₀ and the coefficients back; the two
+/// baseline runs' difference is the only spread; the rolling friction and the steel friction, not
+/// varied, stay uncalibrated. A folder whose overlay does not change the billets, or without a summary,
+/// is an error that leaves the file untouched.
+#[test]
+fn calibrate_repose_fits_the_design() {
+    let d = tmp("repose-cal");
+    let (t0, c_bb, c_l) = (26.0, 6.0, 2.5);
+    let mut dirs = Vec::new();
+    let runs: [(&str, Option<&str>, f64); 6] = [
+        ("base1", None, t0 - 0.5),
+        ("base2", None, t0 + 0.5),
+        ("bb070", Some("[material_parameters]\nbillet_billet_friction_factor = 0.7\n"), t0 + c_bb * 0.7f64.ln()),
+        ("bb140", Some("[material_parameters]\nbillet_billet_friction_factor = 1.4\n"), t0 + c_bb * 1.4f64.ln()),
+        ("len040", Some("[billet_shape]\nlength_m = 0.040\n"), t0 - c_l),
+        ("len060", Some("[billet_shape]\nlength_m = 0.060\n"), t0 + c_l),
+    ];
+    for (name, overlay, angle) in runs {
+        let dir = d.join(name);
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("summary.json"), format!("{{\"angle_deg\": {angle}}}")).unwrap();
+        if let Some(o) = overlay {
+            std::fs::write(dir.join("overlay.toml"), format!("format = \"canetwin-overlay/1\"\n{o}")).unwrap();
+        }
+        dirs.push(dir);
+    }
+    let embedded =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/surrogate.toml")).unwrap();
+    let out = d.join("surrogate.toml");
+    std::fs::write(&out, &embedded).unwrap();
+    let o = bin().args(["calibrate", "--out"]).arg(&out).arg("--repose").args(&dirs).output().unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}{stdout}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(&out).unwrap();
+    assert!(text.starts_with('#'), "the header comments stay");
+    let r = canetwin_meter::surrogate::SurrogateFile::parse("fitted", &text).unwrap().repose.expect("a repose model");
+    assert!((r.angle_deg - t0).abs() < 1e-9, "{r:?}");
+    assert!((r.billet_billet_friction.unwrap() - c_bb).abs() < 1e-9, "{r:?}");
+    assert!((r.length_per_cm.unwrap() - c_l).abs() < 1e-9, "{r:?}");
+    assert_eq!((r.billet_steel_friction, r.rolling_friction, r.runs), (None, None, 6));
+    // The residuals ±0.5° on the two baseline runs: RSS 0.5 over 6 − 3 degrees of freedom.
+    assert!((r.sd_deg - (0.5f64 / 3.0).sqrt()).abs() < 1e-9, "{r:?}");
+    assert!(stdout.contains("not calibrated"), "{stdout}");
+    // Bad folders: an error naming the folder, the file left alone.
+    std::fs::write(&out, &embedded).unwrap();
+    let shaken = d.join("shaken");
+    std::fs::create_dir_all(&shaken).unwrap();
+    std::fs::write(shaken.join("summary.json"), "{\"angle_deg\": 26.0}").unwrap();
+    std::fs::write(
+        shaken.join("overlay.toml"),
+        "format = \"canetwin-overlay/1\"\n[box_vibration]\namplitude_m = 0.001\nfrequency_hz = 20.0\n",
+    )
+    .unwrap();
+    let empty = d.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    for bad in [&shaken, &empty] {
+        let o = bin().args(["calibrate", "--out"]).arg(&out).arg("--repose").args(&dirs).arg(bad).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(&bad.display().to_string()), "{err}");
+        assert_eq!(std::fs::read_to_string(&out).unwrap(), embedded);
+    }
+}

@@ -13,6 +13,7 @@ use canetwin_meter::extensions::{
     BilletShape, BoxVibration, ChainVibration, DefectiveRakeBar, Extensions, G, HallDoublePulse, HallMissingMagnet,
     MaterialParameters, MotorLeakage,
 };
+use canetwin_meter::surrogate::ReposeModel;
 use std::collections::BTreeMap;
 
 /// Builds the material extension of one variant from its factor.
@@ -49,6 +50,9 @@ pub struct View {
     pub level: Option<(f64, f64, usize)>,
     /// The drive's log in this part (for the whole-record tone search, [`View::tone`]).
     pub drive: Option<DriveSeries>,
+    /// The billets' measured angle of repose, one per repeat (degrees; the whole trial's in every part:
+    /// it is not measured along the trial's time).
+    pub repose_deg: Vec<f64>,
 }
 
 impl View {
@@ -68,7 +72,16 @@ impl View {
         let spectrum = o.drive.as_ref().map(|d| Spectrum::welch(&d.pressure_pa, d.dt_s)).filter(|s| s.segments > 0);
         let leakage = o.drive.as_ref().map(|d| leakage_estimate(d, hydraulics.0, hydraulics.1)).filter(|l| l.2 >= 3);
         let level = o.drive.as_ref().and_then(pressure_level);
-        Self { hall: hall_stats(&o), spectrum, leakage, level, rpm: o.mean_rpm(), bars: o.bars, drive: o.drive }
+        Self {
+            hall: hall_stats(&o),
+            spectrum,
+            leakage,
+            level,
+            rpm: o.mean_rpm(),
+            bars: o.bars,
+            drive: o.drive,
+            repose_deg: o.repose_deg,
+        }
     }
 
     /// The strongest pure tone in this part's pressure ([`TonePeriodogram`]), away from the bars' lines
@@ -216,8 +229,23 @@ impl Model<'_> {
         Parts { fill, hall, spectrum, leakage }
     }
 
-    fn fill_ll(&self, bars: &[Bar], ext: &Extensions) -> f64 {
-        log_likelihood(bars, &self.fill.all_probabilities(bars, ext))
+    /// The log-likelihood of `view`'s counts under `ext`, with its angle of repose's
+    /// ([`Model::repose_ll`]): what a fill candidate is fitted to.
+    fn fill_ll(&self, view: &View, ext: &Extensions) -> f64 {
+        log_likelihood(&view.bars, &self.fill.all_probabilities(&view.bars, ext)) + self.repose_ll(view, ext)
+    }
+
+    /// The log-likelihood of `view`'s measured angle of repose under `ext` (0 without one, or without a
+    /// repose model in the surrogate file): the repeats' mean, Gaussian about the model's angle with the
+    /// variance of one test's spread over the repeats plus the baseline angle's own standard error
+    /// ([`ReposeModel`]). An extension that changes the billets in a way the model has no term for is
+    /// scored at the baseline's angle: the repose neither supports nor contradicts it.
+    pub fn repose_ll(&self, view: &View, ext: &Extensions) -> f64 {
+        let Some(r) = &self.fill.model.repose else { return 0.0 };
+        match repose_z(r, &view.repose_deg, ext, self.billet_length_m) {
+            Some(z) => -0.5 * z * z,
+            None => 0.0,
+        }
     }
 }
 
@@ -282,11 +310,11 @@ fn cand(
 /// best variant; scores use ln n of `view`.
 pub fn fit_all(model: &Model<'_>, view: &View) -> Vec<Candidate> {
     let base_ext = Extensions::default();
-    let base_fill = model.fill_ll(&view.bars, &base_ext);
+    let base_fill = model.fill_ll(view, &base_ext);
     let effects = &model.fill.model.extensions;
     let bars = &view.bars;
     let mut out: Vec<Candidate> = Vec::new();
-    let fill_gain = |e: &Extensions| model.fill_ll(bars, e) - base_fill;
+    let fill_gain = |e: &Extensions| model.fill_ll(view, e) - base_fill;
 
     // chain_vibration: chordal action (a switch, line at the tooth frequency) or rig vibration (a line
     // searched in the band, the fill's acceleration fitted).
@@ -325,7 +353,7 @@ pub fn fit_all(model: &Model<'_>, view: &View) -> Vec<Candidate> {
             }),
             ..Default::default()
         };
-        let (g, ll, se) = maximise(|g| model.fill_ll(bars, &mk(g)), 0.0, 8.0);
+        let (g, ll, se) = maximise(|g| model.fill_ll(view, &mk(g)), 0.0, 8.0);
         let amp = g * G / (std::f64::consts::TAU * f_hz).powi(2);
         let amp_se = se * G / (std::f64::consts::TAU * f_hz).powi(2);
         out.push(cand(
@@ -358,7 +386,7 @@ pub fn fit_all(model: &Model<'_>, view: &View) -> Vec<Candidate> {
             box_vibration: Some(BoxVibration { amplitude_m: g * G / w2, frequency_hz: f_hz }),
             ..Default::default()
         };
-        let (g, ll, se) = maximise(|g| model.fill_ll(bars, &mk(g)), 0.0, 8.0);
+        let (g, ll, se) = maximise(|g| model.fill_ll(view, &mk(g)), 0.0, 8.0);
         out.push(cand(
             "box_vibration",
             "base_excitation",
@@ -377,7 +405,7 @@ pub fn fit_all(model: &Model<'_>, view: &View) -> Vec<Candidate> {
                 defective_rake_bar: Some(DefectiveRakeBar { bar_index: b, height_loss_m: h }),
                 ..Default::default()
             };
-            let (h, ll, se) = maximise(|h| model.fill_ll(bars, &mk(h)), 0.0, hmax);
+            let (h, ll, se) = maximise(|h| model.fill_ll(view, &mk(h)), 0.0, hmax);
             if best.is_none_or(|x| ll > x.2) {
                 best = Some((b, h, ll, se));
             }
@@ -440,12 +468,12 @@ pub fn fit_all(model: &Model<'_>, view: &View) -> Vec<Candidate> {
             billet_shape: Some(BilletShape { length_m: l, ..Default::default() }),
             ..Default::default()
         };
-        let (l, ll_l, se_l) = maximise(|l| model.fill_ll(bars, &mk(l)), (l0 - 0.02).max(0.031), l0 + 0.03);
+        let (l, ll_l, se_l) = maximise(|l| model.fill_ll(view, &mk(l)), (l0 - 0.02).max(0.031), l0 + 0.03);
         let mkb = |f: f64| Extensions {
             billet_shape: Some(BilletShape { bent_fraction: f, bend_deg: 15.0, ..Default::default() }),
             ..Default::default()
         };
-        let (f, ll_b, se_b) = maximise(|f| model.fill_ll(bars, &mkb(f)), 0.0, 1.0);
+        let (f, ll_b, se_b) = maximise(|f| model.fill_ll(view, &mkb(f)), 0.0, 1.0);
         out.push(if ll_l >= ll_b {
             cand("billet_shape", "length", mk(l), &[("length_m", l, se_l)], 1, ll_l - base_fill, None)
         } else {
@@ -480,7 +508,7 @@ pub fn fit_all(model: &Model<'_>, view: &View) -> Vec<Candidate> {
                 continue;
             }
             let e = |lnx: f64| Extensions { material_parameters: Some(mk(lnx.exp())), ..Default::default() };
-            let (lnx, ll, se) = maximise(|lnx| model.fill_ll(bars, &e(lnx)), (0.3f64).ln(), (3.0f64).ln());
+            let (lnx, ll, se) = maximise(|lnx| model.fill_ll(view, &e(lnx)), (0.3f64).ln(), (3.0f64).ln());
             let p = [(name, lnx.exp(), se * lnx.exp())];
             fits.push(cand("material_parameters", name, e(lnx), &p, 1, ll - base_fill, None));
         }
@@ -650,4 +678,19 @@ mod tests {
         assert_eq!(bar_harmonic(1.0, bar, bin), None, "below the fundamental");
         assert_eq!(bar_harmonic(8.2, 0.0, bin), None);
     }
+}
+
+/// How far the measured angle of repose (`angles_deg`, one per repeat; degrees) lies from `model`'s under
+/// `ext` (baseline billet length `base_length_m`, m), in standard deviations of the repeats' mean: one
+/// test's spread over the repeats and the baseline angle's standard error, in quadrature. `None` without
+/// a measurement. An extension the model has no angle for is taken at the baseline's.
+pub fn repose_z(model: &ReposeModel, angles_deg: &[f64], ext: &Extensions, base_length_m: f64) -> Option<f64> {
+    if angles_deg.is_empty() {
+        return None;
+    }
+    let n = angles_deg.len() as f64;
+    let mean = angles_deg.iter().sum::<f64>() / n;
+    let predicted = model.angle_deg_with(ext, base_length_m).unwrap_or(model.angle_deg);
+    let var = model.sd_deg * model.sd_deg / n + model.angle_se_deg * model.angle_se_deg;
+    Some((mean - predicted) / var.sqrt().max(1e-9))
 }

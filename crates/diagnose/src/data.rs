@@ -74,6 +74,8 @@ pub struct Observed {
     /// valve, the controller's stall protection). The data end there: the drive and Hall statistics and
     /// the baseline's runs cover the running part only.
     pub stopped_at_s: Option<f64>,
+    /// The billets' angle of repose measured beside the trial, one per repeat (degrees; empty: none).
+    pub repose_deg: Vec<f64>,
 }
 
 /// Below this wheel speed (rpm) the chain counts as stopped.
@@ -211,6 +213,7 @@ impl Observed {
             end_s,
             wheel_revs: revs,
             stopped_at_s,
+            repose_deg: trial.meta.repose.as_ref().map(|r| r.angles_deg.clone()).unwrap_or_default(),
         }
     }
 

@@ -26,11 +26,25 @@ pub struct TruthRun {
     pub miscount: f64,
     /// Seed of the truth twin and of the measurement noise.
     pub seed: u64,
+    /// Repeats of the angle-of-repose test measured beside the trial (0: none), each the surrogate's angle
+    /// for the truth's billets plus one test's spread ([`canetwin_meter::surrogate::ReposeModel`]); none
+    /// either where the surrogate file has no repose model or no angle for the truth's billets.
+    pub repose_repeats: u32,
 }
 
 impl Default for TruthRun {
+    /// 300 s at 117°, 90 rpm, the box topped up to 80 billets, 1 % of bars miscounted, seed 1, and the
+    /// paper's three repeats of the angle-of-repose test.
     fn default() -> Self {
-        Self { angle_deg: 117.0, setpoint_rpm: 90.0, duration_s: 300.0, feed_level: 80, miscount: 0.01, seed: 1 }
+        Self {
+            angle_deg: 117.0,
+            setpoint_rpm: 90.0,
+            duration_s: 300.0,
+            feed_level: 80,
+            miscount: 0.01,
+            seed: 1,
+            repose_repeats: 3,
+        }
     }
 }
 
@@ -84,6 +98,19 @@ pub fn truth_trial(setup: &SimSetup, hidden: &Extensions, run: &TruthRun) -> Res
     for f in &mut trial.fills {
         if rng.random::<f64>() < run.miscount {
             f.count = if rng.random::<bool>() { f.count + 1 } else { f.count.saturating_sub(1) };
+        }
+    }
+    // The angle-of-repose test, measured beside the trial with the same billets.
+    if run.repose_repeats > 0 {
+        let (file, _) =
+            setup.twin.config.surrogate(&setup.twin.source).map_err(|e| DiagnoseError::Config(e.to_string()))?;
+        let base_length = setup.meter.config.billets.length_m;
+        if let Some((r, angle)) = file.repose.as_ref().and_then(|r| Some((r, r.angle_deg_with(hidden, base_length)?))) {
+            let mut rng = ChaCha8Rng::seed_from_u64(run.seed ^ 0x2E905E);
+            let angles_deg = (0..run.repose_repeats)
+                .map(|_| angle + r.sd_deg * rng.sample::<f64, _>(rand_distr::StandardNormal))
+                .collect();
+            trial.meta.repose = Some(canetwin_trial::Repose { angles_deg });
         }
     }
     // Nor the true speed: the log has the controller's estimate.

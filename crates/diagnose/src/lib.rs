@@ -12,7 +12,9 @@
 //!    tests compare with the baseline runs (and `drive_spectrum` also looks for a pure tone over the whole
 //!    record: [`signals::TonePeriodogram`]). Dimensions: `totals`, `bar_index`, `time`, `sprocket_phase`,
 //!    `hall_intervals`, `drive_spectrum`, `speed_vs_load`, `load_level` (the pressure's level: the load of what
-//!    the bars carry; an addition to the spec's list) and `conditions` for condition tables. Each test's
+//!    the bars carry; an addition to the spec's list), `angle_of_repose` (the billets' angle of repose
+//!    measured beside the trial, `[repose]` of `trial.toml`, against the surrogate's repose model; also an
+//!    addition, and part of a billet candidate's likelihood) and `conditions` for condition tables. Each test's
 //!    level is the family's 5 % split over the dimensions tested (Bonferroni).
 //! 2. **Candidates.** Every catalogue mechanism ([`canetwin_meter::extensions::MECHANISMS`]) is fitted by
 //!    maximum likelihood (the fill-related ones through the effects calibrated from DEM runs with the
@@ -58,6 +60,9 @@ pub const AMBIGUOUS_BIC: f64 = 2.0;
 /// which follows what they carry and each billet's mass, so that a shorter billet and a vibration that fill
 /// the bars alike load the drive differently.
 pub const LOAD_LEVEL: &str = "load_level";
+/// The dimension of the billets' angle of repose measured beside the trial (`[repose]` of `trial.toml`)
+/// against the surrogate's repose model for the billets a candidate implies.
+pub const ANGLE_OF_REPOSE: &str = "angle_of_repose";
 
 /// The model's own uncertainty in the pressure's level (Pa), added in quadrature to the sampling errors: the
 /// root mean square of the difference between the DEM truths' levels (`tools/dem-truth`: none, a defective
@@ -208,6 +213,18 @@ pub struct Diagnosis {
     pub not_calibrated: Vec<&'static str>,
     /// Per-bar probabilities under the baseline and the cause (for plots).
     pub probabilities: (Vec<[f64; 5]>, Vec<[f64; 5]>),
+    /// The surrogate's repose model (absent: not calibrated) and the baseline billet length (m), for the
+    /// angle of repose of the baseline's and the cause's billets ([`Diagnosis::repose_deg`]).
+    pub repose_model: (Option<canetwin_meter::surrogate::ReposeModel>, f64),
+}
+
+impl Diagnosis {
+    /// The angle of repose (degrees) of the billets `ext` implies, by the surrogate's repose model (the
+    /// baseline's for an extension it has no angle for); `None` without a repose model.
+    pub fn repose_deg(&self, ext: &Extensions) -> Option<f64> {
+        let (m, l) = &self.repose_model;
+        m.as_ref().map(|m| m.angle_deg_with(ext, *l).unwrap_or(m.angle_deg))
+    }
 }
 
 /// The model pieces for a setup and surrogate.
@@ -339,6 +356,12 @@ fn tests(
         let df = if sd > se && r.spread_df >= 1 { r.spread_df as f64 } else { f64::INFINITY };
         dims.push(Discrepancy::with_p(LOAD_LEVEL, z * z, 1, (2.0 * t_sf(z.abs(), df)).min(1.0), 1.0));
     }
+    if let Some(r) = &model.fill.model.repose
+        && let Some(z) = candidates::repose_z(r, &view.repose_deg, fill_ext, model.billet_length_m)
+    {
+        // The billets' angle of repose, measured beside the trial, against the model's for these billets.
+        dims.push(Discrepancy::with_p(ANGLE_OF_REPOSE, z * z, 1, (2.0 * t_sf(z.abs(), f64::INFINITY)).min(1.0), 1.0));
+    }
     let alpha = FAMILY_ALPHA / dims.len().max(1) as f64;
     for d in &mut dims {
         d.significant = d.p_value < alpha;
@@ -440,6 +463,7 @@ pub fn diagnose_trial(
         reference: reference.clone(),
         not_calibrated,
         probabilities: (base_probs.clone(), base_probs),
+        repose_model: (surrogate.repose.clone(), model.billet_length_m),
     };
     if significant.is_empty() {
         return Ok(d);
@@ -595,7 +619,9 @@ fn residual_check(
             let explained = !counts || -r.p_value.max(1e-300).ln() < 0.5 * -before.max(1e-300).ln();
             // The load's level follows the counts: a candidate that fits them predicts it anew, and a level
             // the data contradict counts against it even where the baseline's happened to match.
-            let tested = significant.contains(&r.dimension) || r.dimension == LOAD_LEVEL;
+            // So does the angle of repose follow the billets a candidate implies.
+            let tested =
+                significant.contains(&r.dimension) || r.dimension == LOAD_LEVEL || r.dimension == ANGLE_OF_REPOSE;
             r.significant && tested && !(own && explained) && !bars_line(r)
         })
         .map(|r| r.dimension)

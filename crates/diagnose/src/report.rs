@@ -26,10 +26,13 @@ pub fn separating_data(a: &str, b: &str) -> String {
         "hall_missing_magnet" | "hall_double_pulse" => "the Hall edge log (hall.csv)",
         "motor_leakage" => "valve command and pressure at two loads",
         "billet_shape" => {
-            "billet length and bend measurements, the count histogram at a second angle, or a longer pressure \
-             log (a billet's mass is in the drive's load level)"
+            "billet length and bend measurements, an angle-of-repose test (`[repose]` in trial.toml), the count \
+             histogram at a second angle, or a longer pressure log (a billet's mass is in the drive's load level)"
         }
-        "material_parameters" => "an angle-of-repose test, or the Sq at a second chain angle",
+        "material_parameters" => {
+            "an angle-of-repose test (`[repose]` in trial.toml; more repeats where one was given), or the Sq at a \
+             second chain angle"
+        }
         _ => "more data",
     };
     format!("{a}: {}; {b}: {}", why(a), why(b))
@@ -67,7 +70,19 @@ pub fn to_json(d: &Diagnosis, extension_file: Option<&str>) -> Value {
         "stalls": {"observed": hall.stalls.len(), "times_s": hall.stalls, "span_s": hall.span_s,
                    "baseline_rate_per_s": d.reference.stall_rate_per_s},
         "baseline_runs": d.reference.runs,
+        "angle_of_repose": repose_json(d, cause),
     })
+}
+
+/// The measured angle of repose beside the model's for the baseline's and the cause's billets (null
+/// without a measurement or a repose model).
+fn repose_json(d: &Diagnosis, cause: Option<&Candidate>) -> Value {
+    let o = &d.observed.repose_deg;
+    let (Some(model), false) = (&d.repose_model.0, o.is_empty()) else { return Value::Null };
+    let mean = o.iter().sum::<f64>() / o.len() as f64;
+    json!({"observed_deg": o, "observed_mean_deg": mean, "one_test_sd_deg": model.sd_deg,
+           "baseline_deg": model.angle_deg, "baseline_se_deg": model.angle_se_deg,
+           "cause_deg": cause.and_then(|c| d.repose_deg(&c.ext))})
 }
 
 fn fmt_params(c: &Candidate) -> String {
@@ -162,6 +177,18 @@ pub fn to_markdown(d: &Diagnosis, trial_name: &str, plots: &[String]) -> String 
             x / 1e3,
             m / 1e3,
             sd / 1e3
+        );
+    }
+    if let (Some(m), false) = (&d.repose_model.0, d.observed.repose_deg.is_empty()) {
+        let o = &d.observed.repose_deg;
+        let mean = o.iter().sum::<f64>() / o.len() as f64;
+        let _ = writeln!(
+            s,
+            "The billets' angle of repose measured beside the trial is {mean:.2}° (mean of {} repeats), against              {:.2}° ± {:.2}° for the baseline's billets (the surrogate's repose model, one test's spread {:.2}°).\n",
+            o.len(),
+            m.angle_deg,
+            m.angle_se_deg,
+            m.sd_deg
         );
     }
     let h = crate::signals::hall_stats(&d.observed);

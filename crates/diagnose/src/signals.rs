@@ -599,6 +599,7 @@ mod tests {
             end_s: 120.0,
             wheel_revs: Vec::new(),
             stopped_at_s: None,
+            repose_deg: Vec::new(),
         }
     }
 

@@ -591,38 +591,7 @@ impl SeedFillingConfig {
                 "must be below chain.bar_height_m",
             )?;
         }
-        if let Some(s) = &self.extensions.billet_shape {
-            let b = self.effective_billets();
-            if let Err(m) = b.diameter().validate() {
-                return Err(src.invalid(&format!("{prefix}billet_shape.diameter_mean_m"), m));
-            }
-            check(
-                src,
-                b.spheres == 1 || b.length_m > b.diameter_max_m,
-                &format!("{prefix}billet_shape.length_m"),
-                &format!(
-                    "the billet length must exceed the largest diameter ({} m) for a multi-sphere billet",
-                    b.diameter_max_m
-                ),
-            )?;
-            check(
-                src,
-                s.bent_fraction == 0.0 || s.bend_deg == 0.0 || b.spheres >= 3,
-                &format!("{prefix}billet_shape.bent_fraction"),
-                "bent billets need billets.spheres >= 3",
-            )?;
-        }
-        if let Some(m) = &self.extensions.material_parameters {
-            let c = &self.contact;
-            check(
-                src,
-                c.billet_billet.restitution * m.restitution_factor < 1.0
-                    && c.billet_steel.restitution * m.restitution_factor < 1.0,
-                &format!("{prefix}material_parameters.restitution_factor"),
-                "the restitution coefficients times this factor must stay below 1",
-            )?;
-        }
-        Ok(())
+        check_billets_and_materials(src, &self.billets, &self.contact, &self.extensions, prefix)
     }
 
     /// Mass of a billet of the mean diameter (kg): the union of its spheres (a straight row of
@@ -638,77 +607,25 @@ impl SeedFillingConfig {
         canetwin_dem::dynamics::ClumpTemplate::row(b.spheres as usize, b.diameter_mean_m, b.length_m, rho, 96).mass_kg
     }
 
-    /// `[billets]` with `[extensions.billet_shape]`'s overrides: `length_m` and `diameter_mean_m` (m)
-    /// replace the configured values when > 0. When the new mean diameter lies outside
-    /// [`diameter_min_m`, `diameter_max_m`], both bounds are widened symmetrically by the shift of the mean
-    /// |new − old| (m), so that the truncated normal still straddles its mean; the standard deviation is
-    /// kept. Without the extension, `[billets]` itself.
+    /// `[billets]` with `[extensions.billet_shape]`'s overrides ([`billets_with`]).
     pub fn effective_billets(&self) -> Billets {
-        let mut b = self.billets.clone();
-        if let Some(s) = &self.extensions.billet_shape {
-            if s.length_m > 0.0 {
-                b.length_m = s.length_m;
-            }
-            if s.diameter_mean_m > 0.0 {
-                let shift = (s.diameter_mean_m - b.diameter_mean_m).abs();
-                b.diameter_mean_m = s.diameter_mean_m;
-                if !(b.diameter_min_m..=b.diameter_max_m).contains(&b.diameter_mean_m) {
-                    b.diameter_min_m -= shift;
-                    b.diameter_max_m += shift;
-                }
-            }
-        }
-        b
+        billets_with(&self.billets, &self.extensions)
     }
 
-    /// The billets' clump shape: [`Billets::shape`] of [`SeedFillingConfig::effective_billets`]; with
-    /// `[extensions.billet_shape]` `bent_fraction` > 0 and `bend_deg` > 0 a mix in which that share of the
-    /// billets (drawn by the factory's seeded stream) is the row bent by `bend_deg` (degrees) at its middle
-    /// sphere ([`ShapeSpec::BentRow`]) and the rest straight.
+    /// The billets' clump shape ([`shape_with`] of [`SeedFillingConfig::effective_billets`]).
     pub fn billet_shape(&self) -> ShapeSpec {
-        let b = self.effective_billets();
-        let straight = b.shape();
-        match (&self.extensions.billet_shape, &straight) {
-            (Some(s), ShapeSpec::Row { spheres, length_m }) if s.bent_fraction > 0.0 && s.bend_deg > 0.0 => {
-                let bent = ShapeSpec::BentRow { spheres: *spheres, length_m: *length_m, bend_deg: s.bend_deg };
-                ShapeSpec::Mix {
-                    parts: vec![
-                        ShapePart { weight: 1.0 - s.bent_fraction, shape: straight.clone() },
-                        ShapePart { weight: s.bent_fraction, shape: bent },
-                    ],
-                }
-            }
-            _ => straight,
-        }
+        shape_with(&self.effective_billets(), &self.extensions)
     }
 
-    /// `[materials]` with `[extensions.material_parameters]`: `billet_density_kg_m3` > 0 replaces the
-    /// billet density (kg/m³). Without the extension, `[materials]` itself.
+    /// `[materials]` with `[extensions.material_parameters]` ([`materials_with`]).
     pub fn effective_materials(&self) -> Materials {
-        let mut m = self.materials.clone();
-        if let Some(p) = &self.extensions.material_parameters
-            && p.billet_density_kg_m3 > 0.0
-        {
-            m.billet.density_kg_m3 = p.billet_density_kg_m3;
-        }
-        m
+        materials_with(&self.materials, &self.extensions)
     }
 
-    /// `[contact]` with `[extensions.material_parameters]`'s factors (dimensionless): the billet–billet and
-    /// billet–steel static friction each times its own factor, both rolling frictions times
-    /// `rolling_friction_factor`, both restitution coefficients times `restitution_factor` (kept below 1
-    /// by [`SeedFillingConfig::validate_extensions`]). Without the extension, `[contact]` itself.
+    /// `[contact]` with `[extensions.material_parameters]`'s factors ([`contacts_with`]; kept below 1
+    /// by [`SeedFillingConfig::validate_extensions`]).
     pub fn effective_contacts(&self) -> Contacts {
-        let mut c = self.contact.clone();
-        if let Some(p) = &self.extensions.material_parameters {
-            c.billet_billet.static_friction *= p.billet_billet_friction_factor;
-            c.billet_steel.static_friction *= p.billet_steel_friction_factor;
-            for q in [&mut c.billet_billet, &mut c.billet_steel] {
-                q.rolling_friction *= p.rolling_friction_factor;
-                q.restitution *= p.restitution_factor;
-            }
-        }
-        c
+        contacts_with(&self.contact, &self.extensions)
     }
 
     /// This configuration with the overlay's mechanisms laid over its own `[extensions]`, checked against
@@ -726,6 +643,122 @@ impl SeedFillingConfig {
     pub fn time_step_s(&self) -> Real {
         time_step(&self.simulation, &self.effective_billets(), &self.effective_materials())
     }
+}
+
+/// `billets` with `ext`'s `[billet_shape]` overrides: `length_m` and `diameter_mean_m` (m) replace the
+/// configured values when > 0. When the new mean diameter lies outside [`diameter_min_m`,
+/// `diameter_max_m`], both bounds are widened symmetrically by the shift of the mean |new − old| (m), so
+/// that the truncated normal still straddles its mean; the standard deviation is kept. Without the
+/// extension, `billets` itself.
+pub fn billets_with(billets: &Billets, ext: &crate::extensions::Extensions) -> Billets {
+    let mut b = billets.clone();
+    if let Some(s) = &ext.billet_shape {
+        if s.length_m > 0.0 {
+            b.length_m = s.length_m;
+        }
+        if s.diameter_mean_m > 0.0 {
+            let shift = (s.diameter_mean_m - b.diameter_mean_m).abs();
+            b.diameter_mean_m = s.diameter_mean_m;
+            if !(b.diameter_min_m..=b.diameter_max_m).contains(&b.diameter_mean_m) {
+                b.diameter_min_m -= shift;
+                b.diameter_max_m += shift;
+            }
+        }
+    }
+    b
+}
+
+/// The clump shape of `billets` (after [`billets_with`]): [`Billets::shape`]; with `ext`'s
+/// `[billet_shape]` `bent_fraction` > 0 and `bend_deg` > 0 a mix in which that share of the billets (drawn
+/// by the factory's seeded stream) is the row bent by `bend_deg` (degrees) at its middle sphere
+/// ([`ShapeSpec::BentRow`]) and the rest straight.
+pub fn shape_with(billets: &Billets, ext: &crate::extensions::Extensions) -> ShapeSpec {
+    let straight = billets.shape();
+    match (&ext.billet_shape, &straight) {
+        (Some(s), ShapeSpec::Row { spheres, length_m }) if s.bent_fraction > 0.0 && s.bend_deg > 0.0 => {
+            let bent = ShapeSpec::BentRow { spheres: *spheres, length_m: *length_m, bend_deg: s.bend_deg };
+            ShapeSpec::Mix {
+                parts: vec![
+                    ShapePart { weight: 1.0 - s.bent_fraction, shape: straight.clone() },
+                    ShapePart { weight: s.bent_fraction, shape: bent },
+                ],
+            }
+        }
+        _ => straight,
+    }
+}
+
+/// `materials` with `ext`'s `[material_parameters]`: `billet_density_kg_m3` > 0 replaces the billet
+/// density (kg/m³). Without the extension, `materials` itself.
+pub fn materials_with(materials: &Materials, ext: &crate::extensions::Extensions) -> Materials {
+    let mut m = materials.clone();
+    if let Some(p) = &ext.material_parameters
+        && p.billet_density_kg_m3 > 0.0
+    {
+        m.billet.density_kg_m3 = p.billet_density_kg_m3;
+    }
+    m
+}
+
+/// `contact` with `ext`'s `[material_parameters]` factors (dimensionless): the billet–billet and
+/// billet–steel static friction each times its own factor, both rolling frictions times
+/// `rolling_friction_factor`, both restitution coefficients times `restitution_factor`. Without the
+/// extension, `contact` itself.
+pub fn contacts_with(contact: &Contacts, ext: &crate::extensions::Extensions) -> Contacts {
+    let mut c = contact.clone();
+    if let Some(p) = &ext.material_parameters {
+        c.billet_billet.static_friction *= p.billet_billet_friction_factor;
+        c.billet_steel.static_friction *= p.billet_steel_friction_factor;
+        for q in [&mut c.billet_billet, &mut c.billet_steel] {
+            q.rolling_friction *= p.rolling_friction_factor;
+            q.restitution *= p.restitution_factor;
+        }
+    }
+    c
+}
+
+/// Checks `ext`'s `[billet_shape]` and `[material_parameters]` against `billets` and `contact`: the new
+/// billets' diameter distribution valid, a multi-sphere billet longer than its largest diameter, bent
+/// billets of 3 spheres or more, both restitution coefficients times the factor below 1. Keys are
+/// reported under `prefix`.
+fn check_billets_and_materials(
+    src: &Source,
+    billets: &Billets,
+    contact: &Contacts,
+    ext: &crate::extensions::Extensions,
+    prefix: &str,
+) -> Result<(), ConfigError> {
+    if let Some(s) = &ext.billet_shape {
+        let b = billets_with(billets, ext);
+        if let Err(m) = b.diameter().validate() {
+            return Err(src.invalid(&format!("{prefix}billet_shape.diameter_mean_m"), m));
+        }
+        check(
+            src,
+            b.spheres == 1 || b.length_m > b.diameter_max_m,
+            &format!("{prefix}billet_shape.length_m"),
+            &format!(
+                "the billet length must exceed the largest diameter ({} m) for a multi-sphere billet",
+                b.diameter_max_m
+            ),
+        )?;
+        check(
+            src,
+            s.bent_fraction == 0.0 || s.bend_deg == 0.0 || b.spheres >= 3,
+            &format!("{prefix}billet_shape.bent_fraction"),
+            "bent billets need billets.spheres >= 3",
+        )?;
+    }
+    if let Some(m) = &ext.material_parameters {
+        check(
+            src,
+            contact.billet_billet.restitution * m.restitution_factor < 1.0
+                && contact.billet_steel.restitution * m.restitution_factor < 1.0,
+            &format!("{prefix}material_parameters.restitution_factor"),
+            "the restitution coefficients times this factor must stay below 1",
+        )?;
+    }
+    Ok(())
 }
 
 fn time_step(sim: &Simulation, billets: &Billets, mats: &Materials) -> Real {
@@ -815,6 +848,10 @@ pub struct ReposeConfig {
     pub contact: Contacts,
     /// Measuring.
     pub measure: Measure,
+    /// `[extensions.<mechanism>]`: the diagnosis catalogue's mechanisms that change the billets,
+    /// `billet_shape` and `material_parameters` ([`crate::extensions`]); default none. The others act on
+    /// the device or its drive and are an error here.
+    pub extensions: crate::extensions::Extensions,
 }
 
 impl Default for ReposeConfig {
@@ -826,6 +863,7 @@ impl Default for ReposeConfig {
             materials: Materials::default(),
             contact: Contacts::default(),
             measure: Measure::default(),
+            extensions: crate::extensions::Extensions::default(),
         }
     }
 }
@@ -853,13 +891,60 @@ impl ScenarioConfig for ReposeConfig {
         )?;
         check(src, pos(m.bin_width_m), "measure.bin_width_m", "must be > 0")?;
         check(src, (1..=36).contains(&m.slices), "measure.slices", "must be in 1..=36")?;
-        Ok(())
+        self.validate_extensions(src, "extensions.")
     }
 }
 
 impl ReposeConfig {
-    /// Time step (s): `time_step_s`, or the fraction of the Rayleigh time of the smallest sphere.
+    /// Time step (s): `time_step_s`, or the fraction of the Rayleigh time of the smallest sphere (of the
+    /// billets and billet material after `[extensions]`).
     pub fn time_step_s(&self) -> Real {
-        time_step(&self.simulation, &self.billets, &self.materials)
+        time_step(&self.simulation, &self.effective_billets(), &self.effective_materials())
+    }
+
+    /// Checks `[extensions]`: only `billet_shape` and `material_parameters` apply to the test, each valid
+    /// for these billets. Keys are reported under `prefix` (`extensions.` in a config, empty in an overlay).
+    pub fn validate_extensions(&self, src: &Source, prefix: &str) -> Result<(), ConfigError> {
+        let e = &self.extensions;
+        e.validate(src, prefix)?;
+        if let Some(name) = e.active().into_iter().find(|m| !REPOSE_MECHANISMS.contains(m)) {
+            return Err(src.invalid(
+                &format!("{prefix}{name}"),
+                "acts on the seed meter or its drive, not on the billets: the angle-of-repose test takes only billet_shape and material_parameters",
+            ));
+        }
+        check_billets_and_materials(src, &self.billets, &self.contact, e, prefix)
+    }
+
+    /// This configuration with the overlay's mechanisms laid over its own `[extensions]`, checked (errors
+    /// name the overlay file `src`).
+    pub fn with_overlay(&self, overlay: &crate::extensions::Extensions, src: &Source) -> Result<Self, ConfigError> {
+        let mut c = self.clone();
+        c.extensions = self.extensions.overlaid(overlay);
+        c.validate_extensions(src, "")?;
+        Ok(c)
+    }
+
+    /// `[billets]` with `[extensions.billet_shape]`'s overrides ([`billets_with`]).
+    pub fn effective_billets(&self) -> Billets {
+        billets_with(&self.billets, &self.extensions)
+    }
+
+    /// The billets' clump shape ([`shape_with`] of [`ReposeConfig::effective_billets`]).
+    pub fn billet_shape(&self) -> ShapeSpec {
+        shape_with(&self.effective_billets(), &self.extensions)
+    }
+
+    /// `[materials]` with `[extensions.material_parameters]` ([`materials_with`]).
+    pub fn effective_materials(&self) -> Materials {
+        materials_with(&self.materials, &self.extensions)
+    }
+
+    /// `[contact]` with `[extensions.material_parameters]`'s factors ([`contacts_with`]).
+    pub fn effective_contacts(&self) -> Contacts {
+        contacts_with(&self.contact, &self.extensions)
     }
 }
+
+/// The catalogue's mechanisms the angle-of-repose test takes: those that change the billets.
+pub const REPOSE_MECHANISMS: [&str; 2] = ["billet_shape", "material_parameters"];

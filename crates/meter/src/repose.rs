@@ -188,7 +188,8 @@ pub fn run_repose(
     cfg: &ReposeConfig,
     progress: &mut dyn FnMut(Real, &str),
 ) -> Result<(ReposeOutcome, DemWorld), ReposeError> {
-    let (mats, ids) = material_table(&cfg.materials, &cfg.contact);
+    let (materials, contacts) = (cfg.effective_materials(), cfg.effective_contacts());
+    let (mats, ids) = material_table(&materials, &contacts);
     let domain = Aabb::new(Vec3::new(-5.0, -5.0, -1.0), Vec3::new(5.0, 5.0, 5.0));
     let mut world = DemWorld::new(cfg.simulation.world_params(cfg.time_step_s(), domain), mats);
     world.add_fixed_wall("floor", WallShape::Plane { point: Vec3::zeros(), normal: Vec3::z() }, ids.steel);
@@ -209,14 +210,14 @@ pub fn run_repose(
         material: ids.steel,
         body: cyl_id,
     });
-    let b = &cfg.billets;
-    let shape = b.shape();
+    let b = &cfg.effective_billets();
+    let shape = cfg.billet_shape();
     let half = radius / 2.0_f64.sqrt() - 0.002;
     let region = Aabb::new(Vec3::new(-half, -half, 0.01), Vec3::new(half, half, c.height_m - 0.02));
     let mut factory = ParticleFactory::new(
         shape,
         b.diameter(),
-        cfg.materials.billet.density_kg_m3,
+        materials.billet.density_kg_m3,
         ids.billet,
         region,
         b.rate_per_s,

@@ -904,6 +904,76 @@ pub struct SurrogateFile {
     /// Calibrated effects of the fill-related model extensions (absent: not calibrated).
     #[serde(default, skip_serializing_if = "ExtensionEffects::is_empty")]
     pub extensions: ExtensionEffects,
+    /// The billets' angle of repose and how the billet-changing extensions move it (absent: not
+    /// calibrated; `canetwin calibrate --repose`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub repose: Option<ReposeModel>,
+}
+
+/// The billets' angle of repose in the paper's hollow-cylinder test (`canetwin repose`, the slice method)
+/// and how the catalogue's mechanisms that change the billets move it:
+///
+/// θ = θ₀ + c_bb ln f_bb + c_bs ln f_bs + c_r ln f_r + c_L ΔL / 1 cm,
+///
+/// f the friction factors of `material_parameters` (billet–billet and billet–steel static, rolling) and ΔL
+/// `billet_shape`'s length change; fitted by least squares to DEM runs of the test with the extensions on.
+/// What the runs did not vary has no calibrated effect ([`ReposeModel::angle_deg_with`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReposeModel {
+    /// θ₀: the baseline billets' angle (degrees).
+    pub angle_deg: f64,
+    /// One test's spread about the model (degrees): the fit's residual standard deviation.
+    pub sd_deg: f64,
+    /// Standard error of θ₀ (degrees).
+    pub angle_se_deg: f64,
+    /// c_bb: degrees per unit of ln(billet–billet static friction factor); absent: not calibrated.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub billet_billet_friction: Option<f64>,
+    /// c_bs: degrees per unit of ln(billet–steel static friction factor); absent: not calibrated.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub billet_steel_friction: Option<f64>,
+    /// c_r: degrees per unit of ln(rolling friction factor); absent: not calibrated.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rolling_friction: Option<f64>,
+    /// c_L: degrees per centimetre of billet length above the baseline's; absent: not calibrated.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub length_per_cm: Option<f64>,
+    /// Runs of the test it was fitted to.
+    pub runs: usize,
+}
+
+impl ReposeModel {
+    /// The angle (degrees) of billets changed by `ext` (baseline length `base_length_m`, m), or `None` where
+    /// `ext` changes them in a way the model has no calibrated effect of: a factor ≠ 1 or a length change
+    /// whose coefficient is absent, or a restitution, density, diameter or bend, which the runs did not
+    /// vary. The other mechanisms act on the device or its drive and leave the angle at θ₀.
+    pub fn angle_deg_with(&self, ext: &crate::extensions::Extensions, base_length_m: f64) -> Option<f64> {
+        let mut a = self.angle_deg;
+        let mut term = |coef: Option<f64>, x: f64| -> Option<()> {
+            if x != 0.0 {
+                a += coef? * x;
+            }
+            Some(())
+        };
+        if let Some(m) = &ext.material_parameters {
+            term(self.billet_billet_friction, m.billet_billet_friction_factor.ln())?;
+            term(self.billet_steel_friction, m.billet_steel_friction_factor.ln())?;
+            term(self.rolling_friction, m.rolling_friction_factor.ln())?;
+            if m.restitution_factor != 1.0 || m.billet_density_kg_m3 > 0.0 {
+                return None;
+            }
+        }
+        if let Some(b) = &ext.billet_shape {
+            if b.length_m > 0.0 {
+                term(self.length_per_cm, (b.length_m - base_length_m) / 0.01)?;
+            }
+            if b.diameter_mean_m > 0.0 || (b.bent_fraction > 0.0 && b.bend_deg > 0.0) {
+                return None;
+            }
+        }
+        Some(a)
+    }
 }
 
 impl SurrogateFile {
@@ -1423,6 +1493,16 @@ mod tests {
                 defective_rake_bar: Some(DefectEffect { shift_per_cm: -0.8, bars: 40 }),
                 ..Default::default()
             },
+            repose: Some(ReposeModel {
+                angle_deg: 26.0,
+                sd_deg: 1.1,
+                angle_se_deg: 0.3,
+                billet_billet_friction: Some(3.0),
+                billet_steel_friction: None,
+                rolling_friction: Some(1.0),
+                length_per_cm: Some(-0.5),
+                runs: 12,
+            }),
         };
         let text = f.to_toml();
         assert_eq!(SurrogateFile::parse("s.toml", &text).unwrap(), f);
@@ -1430,5 +1510,51 @@ mod tests {
         assert!(SurrogateFile::parse("s.toml", &bad).unwrap_err().contains("format"));
         let bad = text.replace("\"prev\"", "\"wobble\"");
         assert!(SurrogateFile::parse("s.toml", &bad).unwrap_err().contains("wobble"));
+    }
+
+    /// The angle of repose under an extension: θ₀ plus each calibrated term; a mechanism that does not
+    /// change the billets leaves θ₀; an uncalibrated change gives no angle.
+    #[test]
+    fn repose_angle_follows_the_calibrated_terms_only() {
+        use crate::extensions::{BilletShape, BoxVibration, Extensions, MaterialParameters};
+        let m = ReposeModel {
+            angle_deg: 26.0,
+            sd_deg: 1.1,
+            angle_se_deg: 0.3,
+            billet_billet_friction: Some(4.0),
+            billet_steel_friction: None,
+            rolling_friction: Some(1.0),
+            length_per_cm: Some(-0.5),
+            runs: 12,
+        };
+        let mat = |p: MaterialParameters| Extensions { material_parameters: Some(p), ..Default::default() };
+        let shape = |b: BilletShape| Extensions { billet_shape: Some(b), ..Default::default() };
+        assert_eq!(m.angle_deg_with(&Extensions::default(), 0.05), Some(26.0));
+        let shaken = Extensions {
+            box_vibration: Some(BoxVibration { amplitude_m: 0.001, frequency_hz: 20.0 }),
+            ..Default::default()
+        };
+        assert_eq!(m.angle_deg_with(&shaken, 0.05), Some(26.0));
+        let a = m.angle_deg_with(
+            &mat(MaterialParameters { billet_billet_friction_factor: 2.0, ..Default::default() }),
+            0.05,
+        );
+        assert!((a.unwrap() - (26.0 + 4.0 * 2f64.ln())).abs() < 1e-12);
+        let a = m.angle_deg_with(&shape(BilletShape { length_m: 0.06, ..Default::default() }), 0.05);
+        assert!((a.unwrap() - 25.5).abs() < 1e-12);
+        // Uncalibrated: the billet–steel friction, a restitution, a density, a bend, a diameter.
+        let none = [
+            mat(MaterialParameters { billet_steel_friction_factor: 0.7, ..Default::default() }),
+            mat(MaterialParameters { restitution_factor: 0.9, ..Default::default() }),
+            mat(MaterialParameters { billet_density_kg_m3: 1100.0, ..Default::default() }),
+            shape(BilletShape { bent_fraction: 0.2, bend_deg: 15.0, ..Default::default() }),
+            shape(BilletShape { diameter_mean_m: 0.03, ..Default::default() }),
+        ];
+        for e in none {
+            assert_eq!(m.angle_deg_with(&e, 0.05), None, "{e:?}");
+        }
+        // A factor of 1 needs no coefficient.
+        let one = mat(MaterialParameters { billet_steel_friction_factor: 1.0, ..Default::default() });
+        assert_eq!(m.angle_deg_with(&one, 0.05), Some(26.0));
     }
 }

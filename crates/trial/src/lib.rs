@@ -35,7 +35,7 @@ pub use conditions::{
     CONDITION_COLUMNS, ConditionRow, conditions_to_csv, parse_conditions, read_conditions, write_conditions,
 };
 pub use error::{CellProblem, HeaderProblem, TrialError};
-pub use meta::{DEFAULT_ACTIVE_STATE, Device, FORMAT, Format, Provenance, Run, TrialKind, TrialMeta, files};
+pub use meta::{DEFAULT_ACTIVE_STATE, Device, FORMAT, Format, Provenance, Repose, Run, TrialKind, TrialMeta, files};
 pub use records::{
     DriveRow, FillRow, HallRow, LandingRow, Profile, ProfileQuantity, ProfileRow, drive_to_csv, fills_to_csv,
     hall_to_csv, parse_drive, parse_fills, parse_hall, parse_profile, parse_row, profile_to_csv, read_drive,

@@ -65,6 +65,26 @@ pub struct TrialMeta {
     /// `[provenance]`: what produced a simulated trial; optional.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub provenance: Option<Provenance>,
+    /// `[repose]`: the billets' angle of repose measured beside the trial; optional.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub repose: Option<Repose>,
+}
+
+/// `[repose]` of `trial.toml`: the angle of repose of the trial's billets, measured by the paper's
+/// hollow-cylinder test (section 2.4: 800 billets in a 0.40-m steel cylinder on a steel floor, lifted at
+/// 0.033 m/s, the pile's slope through its axis), one value per repeat.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Repose {
+    /// The angle of each repeat (degrees, each in (0, 90)); at least one.
+    pub angles_deg: Vec<f64>,
+}
+
+impl Repose {
+    /// The repeats' mean (degrees).
+    pub fn mean_deg(&self) -> f64 {
+        self.angles_deg.iter().sum::<f64>() / self.angles_deg.len().max(1) as f64
+    }
 }
 
 /// `[device]` of `trial.toml`.
@@ -252,6 +272,14 @@ impl TrialMeta {
             return Err(loc.invalid("run.active_state", "must be non-empty, without surrounding spaces"));
         }
 
+        if let Some(r) = &self.repose {
+            if r.angles_deg.is_empty() {
+                return Err(loc.invalid("repose.angles_deg", "needs at least one angle"));
+            }
+            if let Some(a) = r.angles_deg.iter().find(|a| !(a.is_finite() && **a > 0.0 && **a < 90.0)) {
+                return Err(loc.invalid("repose.angles_deg", format!("{a} is not in (0, 90) degrees")));
+            }
+        }
         if let Some(p) = &self.provenance
             && let Some(h) = &p.config_sha256
             && !(h.len() == 64 && h.bytes().all(|b| b.is_ascii_hexdigit()))

@@ -155,3 +155,34 @@ fn read_and_write_files() {
     assert!(e.contains("`device.chain_pitch_m`"), "{e}");
     assert_eq!(TrialMeta::read(&p).unwrap(), m, "a refused write left the old file");
 }
+
+/// `[repose]`: the billets' measured angle of repose, one value per repeat; each in (0, 90) degrees, at
+/// least one, no other key.
+#[test]
+fn repose_section_is_read_and_checked() {
+    let with = |body: &str| format!("{GOOD}\n[repose]\n{body}\n");
+    let m = parse(&with("angles_deg = [27.57, 28.63, 29.41]")).unwrap();
+    let r = m.repose.as_ref().unwrap();
+    assert_eq!(r.angles_deg, vec![27.57, 28.63, 29.41]);
+    assert!((r.mean_deg() - 28.536_666_666).abs() < 1e-6);
+    let back = TrialMeta::from_toml_str("t.toml", &m.to_toml_string().unwrap()).unwrap();
+    assert_eq!(back, m);
+    assert_eq!(parse(GOOD).unwrap().repose, None);
+    let line = GOOD.lines().count() + 3;
+    for (body, key, what) in [
+        ("angles_deg = []", "repose.angles_deg", "at least one"),
+        ("angles_deg = [27.0, 95.0]", "repose.angles_deg", "95"),
+        ("angles_deg = [-1.0]", "repose.angles_deg", "-1"),
+        ("angles_deg = [nan]", "repose.angles_deg", "NaN"),
+    ] {
+        let e = parse(&with(body)).unwrap_err();
+        let m = e.to_string();
+        assert!(matches!(e, TrialError::InvalidMeta { .. }), "{body}: {e:?}");
+        assert!(m.starts_with(&format!("trial.toml:{line}:")) && m.contains(&format!("`{key}`")), "{body}: {m}");
+        assert!(m.contains(what), "{body}: {m}");
+    }
+    let e = parse(&with("angles_deg = [27.0]\nmethod = \"slice\"")).unwrap_err().to_string();
+    assert!(e.contains("`repose.method`") && e.contains("unknown field"), "{e}");
+    let e = parse(&with("angle_deg = 27.0")).unwrap_err().to_string();
+    assert!(e.contains("repose"), "{e}");
+}

@@ -30,6 +30,7 @@ fn full_trial() -> Trial {
             seed: Some(1),
             version: Some("0.1.0".into()),
         }),
+        repose: Some(canetwin_trial::Repose { angles_deg: vec![27.57, 28.63, 29.41] }),
     };
     let fills = (0..25u32)
         .map(|i| FillRow {

@@ -337,6 +337,7 @@ impl Prepared {
                 seed: Some(m.simulation.seed),
                 version: Some(env!("CARGO_PKG_VERSION").to_string()),
             }),
+            repose: None,
         };
         let fills = fill_rows(&o.fills);
         let finite = |x: f64| x.is_finite().then_some(x);
