@@ -660,6 +660,21 @@ fn best_line(view: &View, reference: &Reference, tooth_hz: f64, bar_hz: f64) -> 
     }
 }
 
+/// How far the measured angle of repose (`angles_deg`, one per repeat; degrees) lies from `model`'s under
+/// `ext` (baseline billet length `base_length_m`, m), in standard deviations of the repeats' mean: one
+/// test's spread over the repeats and the baseline angle's standard error, in quadrature. `None` without
+/// a measurement. An extension the model has no angle for is taken at the baseline's.
+pub fn repose_z(model: &ReposeModel, angles_deg: &[f64], ext: &Extensions, base_length_m: f64) -> Option<f64> {
+    if angles_deg.is_empty() {
+        return None;
+    }
+    let n = angles_deg.len() as f64;
+    let mean = angles_deg.iter().sum::<f64>() / n;
+    let predicted = model.angle_deg_with(ext, base_length_m).unwrap_or(model.angle_deg);
+    let var = model.sd_deg * model.sd_deg / n + model.angle_se_deg * model.angle_se_deg;
+    Some((mean - predicted) / var.sqrt().max(1e-9))
+}
+
 #[cfg(test)]
 mod tests {
     use super::bar_harmonic;
@@ -678,19 +693,4 @@ mod tests {
         assert_eq!(bar_harmonic(1.0, bar, bin), None, "below the fundamental");
         assert_eq!(bar_harmonic(8.2, 0.0, bin), None);
     }
-}
-
-/// How far the measured angle of repose (`angles_deg`, one per repeat; degrees) lies from `model`'s under
-/// `ext` (baseline billet length `base_length_m`, m), in standard deviations of the repeats' mean: one
-/// test's spread over the repeats and the baseline angle's standard error, in quadrature. `None` without
-/// a measurement. An extension the model has no angle for is taken at the baseline's.
-pub fn repose_z(model: &ReposeModel, angles_deg: &[f64], ext: &Extensions, base_length_m: f64) -> Option<f64> {
-    if angles_deg.is_empty() {
-        return None;
-    }
-    let n = angles_deg.len() as f64;
-    let mean = angles_deg.iter().sum::<f64>() / n;
-    let predicted = model.angle_deg_with(ext, base_length_m).unwrap_or(model.angle_deg);
-    let var = model.sd_deg * model.sd_deg / n + model.angle_se_deg * model.angle_se_deg;
-    Some((mean - predicted) / var.sqrt().max(1e-9))
 }

@@ -137,6 +137,11 @@ fn fill_case(hidden: Extensions, seed: u64) {
 /// recovered within ±25 % and a positive held-out gain of the named cause.
 fn shift_case(hidden: Extensions, seed: u64) {
     let d = run(hidden.clone(), seed);
+    check_shift(&d, &hidden);
+}
+
+/// [`shift_case`]'s requirement on a diagnosis `d` of a trial with `hidden`.
+fn check_shift(d: &Diagnosis, hidden: &Extensions) {
     let name = hidden.active()[0];
     assert!(
         matches!(d.verdict, Verdict::CauseFound | Verdict::Ambiguous),
@@ -149,7 +154,7 @@ fn shift_case(hidden: Extensions, seed: u64) {
     let named: Vec<_> = d.cause.iter().chain(d.alternatives.iter()).collect();
     let c = named.iter().find(|c| c.mechanism == name).unwrap_or_else(|| panic!("{name} not among {named:?}"));
     let (s, _) = setup();
-    assert!(recovered(&hidden, c, 0.25, s.meter.config.billets.length_m), "{:?} vs {}", c.parameters, hidden.to_toml());
+    assert!(recovered(hidden, c, 0.25, s.meter.config.billets.length_m), "{:?} vs {}", c.parameters, hidden.to_toml());
     let g = d.gain.as_ref().unwrap();
     assert!(g.extended > g.baseline, "held-out gain {g:?}");
 }
@@ -204,4 +209,29 @@ fn material_parameters_are_found() {
         },
         20,
     );
+}
+
+/// The friction the counts show least (−0.55 per unit of ln factor on the count's linear predictor, where
+/// a billet length's 5–10 mm gives 0.5–1.1), at the spec's largest change (−40 %): the angle of repose
+/// measured beside the trial (3 repeats, the paper's) tells it from a billet length, which moves the count
+/// as much for a far smaller change of the pile's slope. Without the repose the same trial's friction
+/// scores no better against the length.
+#[test]
+fn billet_billet_friction_is_told_from_a_billet_length_by_its_angle_of_repose() {
+    let hidden = Extensions {
+        material_parameters: Some(MaterialParameters { billet_billet_friction_factor: 0.6, ..Default::default() }),
+        ..Default::default()
+    };
+    let (s, f) = setup();
+    let run = TruthRun { seed: 21, ..TruthRun::for_mechanism("material_parameters") };
+    let mut trial = truth_trial(&s, &hidden, &run).unwrap();
+    assert_eq!(trial.meta.repose.as_ref().map(|r| r.angles_deg.len()), Some(3));
+    let with = diagnose_trial(&trial, &s, &f, &Options::default()).unwrap();
+    check_shift(&with, &hidden);
+    let score = |d: &Diagnosis, m: &str| d.candidates.iter().find(|c| c.mechanism == m).map(|c| c.score).unwrap();
+    trial.meta.repose = None;
+    let without = diagnose_trial(&trial, &s, &f, &Options::default()).unwrap();
+    let lead = |d: &Diagnosis| score(d, "billet_shape") - score(d, "material_parameters");
+    eprintln!("material's lead over billet_shape: {:.2} with the repose, {:.2} without", lead(&with), lead(&without));
+    assert!(lead(&with) > lead(&without) + 2.0, "{} vs {}", lead(&with), lead(&without));
 }
