@@ -56,7 +56,8 @@ impl TruthRun {
     /// coefficient's are in how far the count distribution shifts and how much it widens, which differ
     /// between the three by a few per cent (`config/surrogate.toml`): a 300-s trial named the hidden one
     /// of them in 2, 6 and 0 of 10 seeds, a 600-s trial names it in 2, 10 and 5 (`tools/diagnose-sweep`),
-    /// and in 7, 10 and 5 with the box's ripple in the pressure, which a longer record shows better too.
+    /// and in 7, 10 and 5 with the box's ripple in the pressure, which a longer record shows better too, and
+    /// the angle of repose beside the trial (a 1,800-s friction trial: 6).
     pub fn for_mechanism(mechanism: &str) -> Self {
         match mechanism {
             "defective_rake_bar" | "box_vibration" | "billet_shape" | "material_parameters" => {

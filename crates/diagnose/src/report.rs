@@ -184,7 +184,8 @@ pub fn to_markdown(d: &Diagnosis, trial_name: &str, plots: &[String]) -> String 
         let mean = o.iter().sum::<f64>() / o.len() as f64;
         let _ = writeln!(
             s,
-            "The billets' angle of repose measured beside the trial is {mean:.2}° (mean of {} repeats), against              {:.2}° ± {:.2}° for the baseline's billets (the surrogate's repose model, one test's spread {:.2}°).\n",
+            "The billets' angle of repose measured beside the trial is {mean:.2}° (mean of {} repeats), against \
+             {:.2}° ± {:.2}° for the baseline's billets (the surrogate's repose model, one test's spread {:.2}°).\n",
             o.len(),
             m.angle_deg,
             m.angle_se_deg,
