@@ -513,31 +513,14 @@ pub fn calibrate_box_ripple(out: &Path, trials: &[std::path::PathBuf]) -> Result
     Ok(())
 }
 
-/// The terms of the repose model a run's extensions set: (name, value) for ln f_bb, ln f_bs, ln f_r and
-/// ΔL / 1 cm, in [`canetwin_meter::surrogate::ReposeModel`]'s order; an error for a change the model has no
-/// term for.
+/// The repose model's terms of a run's extensions ([`canetwin_meter::surrogate::repose_terms`]); an error
+/// for a change the model has no term for, or a mechanism that does not change the billets.
 fn repose_terms(ext: &Extensions, base_length_m: f64, dir: &Path) -> Result<[f64; 4]> {
-    let mut x = [0.0; 4];
-    if let Some(m) = &ext.material_parameters {
-        if m.restitution_factor != 1.0 || m.billet_density_kg_m3 > 0.0 {
-            bail!("{}: a restitution or a density change: the repose model has no term for it", dir.display());
-        }
-        x[0] = m.billet_billet_friction_factor.ln();
-        x[1] = m.billet_steel_friction_factor.ln();
-        x[2] = m.rolling_friction_factor.ln();
-    }
-    if let Some(b) = &ext.billet_shape {
-        if b.diameter_mean_m > 0.0 || (b.bent_fraction > 0.0 && b.bend_deg > 0.0) {
-            bail!("{}: a diameter or a bend: the repose model has no term for it", dir.display());
-        }
-        if b.length_m > 0.0 {
-            x[3] = (b.length_m - base_length_m) / 0.01;
-        }
-    }
     if let Some(other) = ext.active().into_iter().find(|m| !REPOSE_MECHANISMS.contains(m)) {
         bail!("{}: `{other}` does not change the billets", dir.display());
     }
-    Ok(x)
+    canetwin_meter::surrogate::repose_terms(ext, base_length_m)
+        .map_err(|what| anyhow::anyhow!("{}: {what}: the repose model has no term for it", dir.display()))
 }
 
 /// `canetwin calibrate --repose`: the billets' angle of repose

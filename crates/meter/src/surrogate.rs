@@ -943,33 +943,53 @@ pub struct ReposeModel {
     pub runs: usize,
 }
 
-impl ReposeModel {
-    /// The angle (degrees) of billets changed by `ext` (baseline length `base_length_m`, m), or `None` where
-    /// `ext` changes them in a way the model has no calibrated effect of: a factor ≠ 1 or a length change
-    /// whose coefficient is absent, or a restitution, density, diameter or bend, which the runs did not
-    /// vary. The other mechanisms act on the device or its drive and leave the angle at θ₀.
-    pub fn angle_deg_with(&self, ext: &crate::extensions::Extensions, base_length_m: f64) -> Option<f64> {
-        let mut a = self.angle_deg;
-        let mut term = |coef: Option<f64>, x: f64| -> Option<()> {
-            if x != 0.0 {
-                a += coef? * x;
-            }
-            Some(())
-        };
-        if let Some(m) = &ext.material_parameters {
-            term(self.billet_billet_friction, m.billet_billet_friction_factor.ln())?;
-            term(self.billet_steel_friction, m.billet_steel_friction_factor.ln())?;
-            term(self.rolling_friction, m.rolling_friction_factor.ln())?;
-            if m.restitution_factor != 1.0 || m.billet_density_kg_m3 > 0.0 {
-                return None;
-            }
+/// The repose model's terms for billets changed by `ext` (baseline length `base_length_m`, m):
+/// [ln f_bb, ln f_bs, ln f_r, ΔL / 1 cm], in [`ReposeModel`]'s order; or what `ext` changes that the model
+/// has no term for (a restitution, a density, a diameter, a bend). Mechanisms that do not change the
+/// billets give no terms.
+pub fn repose_terms(ext: &crate::extensions::Extensions, base_length_m: f64) -> Result<[f64; 4], &'static str> {
+    let mut x = [0.0; 4];
+    if let Some(m) = &ext.material_parameters {
+        if m.restitution_factor != 1.0 {
+            return Err("a restitution change");
         }
-        if let Some(b) = &ext.billet_shape {
-            if b.length_m > 0.0 {
-                term(self.length_per_cm, (b.length_m - base_length_m) / 0.01)?;
-            }
-            if b.diameter_mean_m > 0.0 || (b.bent_fraction > 0.0 && b.bend_deg > 0.0) {
-                return None;
+        if m.billet_density_kg_m3 > 0.0 {
+            return Err("a density change");
+        }
+        x[0] = m.billet_billet_friction_factor.ln();
+        x[1] = m.billet_steel_friction_factor.ln();
+        x[2] = m.rolling_friction_factor.ln();
+    }
+    if let Some(b) = &ext.billet_shape {
+        if b.diameter_mean_m > 0.0 {
+            return Err("a diameter change");
+        }
+        if b.bent_fraction > 0.0 && b.bend_deg > 0.0 {
+            return Err("bent billets");
+        }
+        if b.length_m > 0.0 {
+            x[3] = (b.length_m - base_length_m) / 0.01;
+        }
+    }
+    Ok(x)
+}
+
+impl ReposeModel {
+    /// The coefficients in [`repose_terms`]' order (`None`: not calibrated).
+    pub fn coefficients(&self) -> [Option<f64>; 4] {
+        [self.billet_billet_friction, self.billet_steel_friction, self.rolling_friction, self.length_per_cm]
+    }
+
+    /// The angle (degrees) of billets changed by `ext` (baseline length `base_length_m`, m), or `None` where
+    /// `ext` changes them in a way the model has no calibrated effect of: a term ≠ 0 whose coefficient is
+    /// absent, or a change [`repose_terms`] has no term for. The other mechanisms act on the device or its
+    /// drive and leave the angle at θ₀.
+    pub fn angle_deg_with(&self, ext: &crate::extensions::Extensions, base_length_m: f64) -> Option<f64> {
+        let x = repose_terms(ext, base_length_m).ok()?;
+        let mut a = self.angle_deg;
+        for (c, x) in self.coefficients().into_iter().zip(x) {
+            if x != 0.0 {
+                a += c? * x;
             }
         }
         Some(a)
