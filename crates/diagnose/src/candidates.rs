@@ -670,7 +670,7 @@ pub fn repose_z(model: &ReposeModel, angles_deg: &[f64], ext: &Extensions, base_
     }
     let n = angles_deg.len() as f64;
     let mean = angles_deg.iter().sum::<f64>() / n;
-    let predicted = model.angle_deg_with(ext, base_length_m).unwrap_or(model.angle_deg);
+    let predicted = model.scored_angle_deg(ext, base_length_m);
     let var = model.sd_deg * model.sd_deg / n + model.angle_se_deg * model.angle_se_deg;
     Some((mean - predicted) / var.sqrt().max(1e-9))
 }

@@ -223,7 +223,7 @@ impl Diagnosis {
     /// baseline's for an extension it has no angle for); `None` without a repose model.
     pub fn repose_deg(&self, ext: &Extensions) -> Option<f64> {
         let (m, l) = &self.repose_model;
-        m.as_ref().map(|m| m.angle_deg_with(ext, *l).unwrap_or(m.angle_deg))
+        m.as_ref().map(|m| m.scored_angle_deg(ext, *l))
     }
 }
 

@@ -78,11 +78,15 @@ pub fn to_json(d: &Diagnosis, extension_file: Option<&str>) -> Value {
 /// without a measurement or a repose model).
 fn repose_json(d: &Diagnosis, cause: Option<&Candidate>) -> Value {
     let o = &d.observed.repose_deg;
-    let (Some(model), false) = (&d.repose_model.0, o.is_empty()) else { return Value::Null };
-    let mean = o.iter().sum::<f64>() / o.len() as f64;
+    let (Some(model), Some(mean)) = (&d.repose_model.0, repose_mean(o)) else { return Value::Null };
     json!({"observed_deg": o, "observed_mean_deg": mean, "one_test_sd_deg": model.sd_deg,
            "baseline_deg": model.angle_deg, "baseline_se_deg": model.angle_se_deg,
            "cause_deg": cause.and_then(|c| d.repose_deg(&c.ext))})
+}
+
+/// The mean of the measured repose angles (degrees); `None` without any.
+fn repose_mean(angles_deg: &[f64]) -> Option<f64> {
+    (!angles_deg.is_empty()).then(|| angles_deg.iter().sum::<f64>() / angles_deg.len() as f64)
 }
 
 fn fmt_params(c: &Candidate) -> String {
@@ -179,9 +183,8 @@ pub fn to_markdown(d: &Diagnosis, trial_name: &str, plots: &[String]) -> String 
             sd / 1e3
         );
     }
-    if let (Some(m), false) = (&d.repose_model.0, d.observed.repose_deg.is_empty()) {
+    if let (Some(m), Some(mean)) = (&d.repose_model.0, repose_mean(&d.observed.repose_deg)) {
         let o = &d.observed.repose_deg;
-        let mean = o.iter().sum::<f64>() / o.len() as f64;
         let _ = writeln!(
             s,
             "The billets' angle of repose measured beside the trial is {mean:.2}° (mean of {} repeats), against \

@@ -994,6 +994,12 @@ impl ReposeModel {
         }
         Some(a)
     }
+
+    /// The angle (degrees) a diagnosis scores `ext`'s billets at: [`ReposeModel::angle_deg_with`], or θ₀
+    /// where the model has no angle for them (the repose neither supports nor contradicts such a change).
+    pub fn scored_angle_deg(&self, ext: &crate::extensions::Extensions, base_length_m: f64) -> f64 {
+        self.angle_deg_with(ext, base_length_m).unwrap_or(self.angle_deg)
+    }
 }
 
 impl SurrogateFile {
