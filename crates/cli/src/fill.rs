@@ -121,6 +121,10 @@ struct Hooks {
     error: Option<anyhow::Error>,
     interrupted: bool,
     steps: u64,
+    /// The run's start and the wall time (s since it) at which each whole second of simulated time was
+    /// passed: the pacing of the run, from which `summary.json`'s window real-time factor comes.
+    started: Instant,
+    wall_at_second: Vec<Real>,
 }
 
 impl FillHooks for Hooks {
@@ -131,6 +135,9 @@ impl FillHooks for Hooks {
 
     fn after_step(&mut self, world: &canetwin_dem::DemWorld) -> bool {
         self.steps += 1;
+        while world.time() + 0.5 * world.params.time_step_s >= (self.wall_at_second.len() + 1) as Real {
+            self.wall_at_second.push(self.started.elapsed().as_secs_f64());
+        }
         if let Some(v) = self.vtk.as_mut()
             && self.error.is_none()
             && world.time() + 0.5 * world.params.time_step_s >= v.next
@@ -185,6 +192,20 @@ pub struct RunReport {
     pub threads: usize,
     /// Whether Ctrl-C stopped it early.
     pub interrupted: bool,
+    /// Wall time (s from the start, the world's set-up included) at which simulated second k + 1 was
+    /// passed, for k = 0, 1, …
+    pub wall_at_second: Vec<Real>,
+}
+
+impl RunReport {
+    /// The real-time factor over simulated time [`from_s`, `to_s`] (whole seconds), if the run passed
+    /// `to_s`: simulated seconds per wall second in that stretch (the performance spec's t = 4–20 s
+    /// window of `fill117`, the box still full).
+    pub fn window_real_time_factor(&self, from_s: usize, to_s: usize) -> Option<Real> {
+        let at = |s: usize| if s == 0 { Some(0.0) } else { self.wall_at_second.get(s - 1).copied() };
+        let (a, b) = (at(from_s)?, at(to_s)?);
+        (b > a).then(|| (to_s - from_s) as Real / (b - a))
+    }
 }
 
 /// Runs one seed-filling simulation into `out` (summary.json, trial folder, fill.svg; VTK and states
@@ -230,18 +251,27 @@ pub fn run_into(
         ensure_dir(&vtk_dir)?;
     }
     let t0 = Instant::now();
-    let (outcome, interrupted, hooks_err) =
-        pool.install(|| -> Result<(FillOutcome, bool, Option<anyhow::Error>)> {
-            let run = SeedFilling::new(&cfg)?;
-            let mut chain = chain_source(&cfg);
-            let vtk = vtk_every.map(|every| Vtk { dir: vtk_dir.clone(), every, next: 0.0, n: 0 });
-            let mut hooks = Hooks { pb: pb.clone(), states, vtk, error: None, interrupted: false, steps: 0 };
-            let outcome = run.run(chain.as_mut(), &mut hooks);
-            if let Some(w) = hooks.states.as_mut() {
-                w.flush()?;
-            }
-            Ok((outcome, hooks.interrupted, hooks.error.take()))
-        })?;
+    type Ran = (FillOutcome, bool, Option<anyhow::Error>, Vec<Real>);
+    let (outcome, interrupted, hooks_err, wall_at_second) = pool.install(|| -> Result<Ran> {
+        let run = SeedFilling::new(&cfg)?;
+        let mut chain = chain_source(&cfg);
+        let vtk = vtk_every.map(|every| Vtk { dir: vtk_dir.clone(), every, next: 0.0, n: 0 });
+        let mut hooks = Hooks {
+            pb: pb.clone(),
+            states,
+            vtk,
+            error: None,
+            interrupted: false,
+            steps: 0,
+            started: t0,
+            wall_at_second: Vec::new(),
+        };
+        let outcome = run.run(chain.as_mut(), &mut hooks);
+        if let Some(w) = hooks.states.as_mut() {
+            w.flush()?;
+        }
+        Ok((outcome, hooks.interrupted, hooks.error.take(), std::mem::take(&mut hooks.wall_at_second)))
+    })?;
     pb.finish_and_clear();
     if let Some(e) = hooks_err {
         return Err(e);
@@ -250,7 +280,7 @@ pub fn run_into(
         std::fs::rename(&states_part, out.join("states.csv")).context("cannot finish states.csv")?;
     }
     let wall_s = t0.elapsed().as_secs_f64();
-    let report = RunReport { outcome, wall_s, threads, interrupted };
+    let report = RunReport { outcome, wall_s, threads, interrupted, wall_at_second };
     write_outputs(loaded, &cfg, &report, out)?;
     Ok(report)
 }
@@ -293,6 +323,8 @@ pub fn summary_json(loaded: &Loaded<SeedFillingConfig>, cfg: &SeedFillingConfig,
         "config_sha256": sha256_hex(&loaded.source.text),
         "version": env!("CARGO_PKG_VERSION"),
         "extensions": cfg.extensions.active(),
+        "real_time_factor_4_20_s": r.window_real_time_factor(4, 20),
+        "wall_time_at_sim_second_s": r.wall_at_second,
     })
 }
 

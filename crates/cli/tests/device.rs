@@ -91,10 +91,18 @@ fn fill_writes_summary_trial_and_plot_and_is_deterministic_across_threads() {
     let vtk: Vec<_> = std::fs::read_dir(b.join("vtk")).unwrap().collect();
     assert_eq!(vtk.len(), 4);
     assert!(std::fs::read_to_string(b.join("vtk/billets_00003.vtk")).unwrap().starts_with("# vtk DataFile"));
-    // Same seed, 1 and 2 threads: identical results but for the timing fields.
+    // The pacing: the wall time at every whole simulated second, rising; the t = 4-20 s window's
+    // real-time factor only for a run that got to 20 s.
     let t = json(&b.join("summary.json"));
+    let paced: Vec<f64> =
+        t["wall_time_at_sim_second_s"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    assert_eq!(paced.len() as f64, t["sim_time_s"].as_f64().unwrap().floor(), "{paced:?}");
+    assert!(paced.windows(2).all(|w| w[1] > w[0]) && paced[0] > 0.0, "{paced:?}");
+    assert!(t["real_time_factor_4_20_s"].is_null());
+    // Same seed, 1 and 2 threads: identical results but for the timing fields.
     for (k, v) in s.as_object().unwrap() {
-        if ["wall_time_s", "real_time_factor", "sphere_steps_per_s", "threads"].contains(&k.as_str()) {
+        let timing = ["wall_time_s", "real_time_factor", "sphere_steps_per_s", "threads", "wall_time_at_sim_second_s"];
+        if timing.contains(&k.as_str()) {
             continue;
         }
         assert_eq!(v, &t[k], "summary `{k}` differs between 1 and 2 threads");

@@ -39,6 +39,34 @@ pub(crate) fn weighted_chunks(
     bounds.windows(2).map(|w| w[0]..w[1]).collect()
 }
 
+/// Splits `0..n` into `shares.len()` contiguous parts (fewer where parts would be empty) whose cumulative
+/// weight `cum` (non-decreasing, `cum(0)` = 0) is split in the proportions `shares` (positive; they need
+/// not sum to 1): the parts of threads that measured faster get more.
+pub(crate) fn shared_chunks(n: usize, shares: &[f64], cum: impl Fn(usize) -> usize) -> Vec<Range<usize>> {
+    let k = shares.len();
+    if k <= 1 || n == 0 {
+        return std::iter::once(0..n).collect();
+    }
+    let total = cum(n).max(1) as f64;
+    let sum: f64 = shares.iter().sum();
+    let mut bounds = vec![0usize];
+    let mut i = 0;
+    let mut acc = 0.0;
+    for s in &shares[..k - 1] {
+        acc += s / sum;
+        let target = total * acc;
+        while i < n && (cum(i) as f64) < target {
+            i += 1;
+        }
+        if i > *bounds.last().unwrap() {
+            bounds.push(i);
+        }
+    }
+    bounds.push(n);
+    bounds.dedup();
+    bounds.windows(2).map(|w| w[0]..w[1]).collect()
+}
+
 /// Splits a mutable slice into consecutive pieces at the given boundaries (`bounds` ascending,
 /// first 0, last `s.len()`).
 pub(crate) fn split_at_bounds<'a, T>(mut s: &'a mut [T], bounds: &[usize]) -> Vec<&'a mut [T]> {
@@ -114,6 +142,19 @@ mod tests {
         }
         let w = weighted_chunks(10, 1, 2, |i| if i <= 2 { i * 100 } else { 200 + i });
         assert_eq!(w, vec![0..2, 2..10]);
+    }
+
+    #[test]
+    fn shared_chunks_split_the_weight_in_proportion() {
+        // Weight i per item: equal shares split 0..100 where the cumulative count reaches half.
+        assert_eq!(shared_chunks(100, &[1.0, 1.0], |i| i), vec![0..50, 50..100]);
+        assert_eq!(shared_chunks(100, &[3.0, 1.0], |i| i), vec![0..75, 75..100]);
+        assert_eq!(shared_chunks(100, &[0.2, 0.3, 0.5], |i| 2 * i), vec![0..20, 20..50, 50..100]);
+        assert_eq!(shared_chunks(0, &[1.0, 1.0], |i| i), vec![0..0]);
+        assert_eq!(shared_chunks(5, &[1.0], |i| i), vec![0..5]);
+        // A tiny share still gets the item that reaches past its target; a zero one none (no empty part).
+        assert_eq!(shared_chunks(4, &[1e-9, 1.0], |i| i), vec![0..1, 1..4]);
+        assert_eq!(shared_chunks(4, &[0.0, 1.0], |i| i), vec![0..4]);
     }
 
     #[test]

@@ -169,6 +169,24 @@ pub(crate) fn map_parts<P: Send, R: Send>(team: Option<&Team>, parts: Vec<P>, f:
     }
 }
 
+/// As [`map_parts`], with the time (s) each part took on its thread beside its result (zero when
+/// the parts run serially, where there is nothing to balance): what [`crate::DemWorld`] balances its
+/// phases by.
+pub(crate) fn map_parts_timed<P: Send, R: Send>(
+    team: Option<&Team>,
+    parts: Vec<P>,
+    f: impl Fn(P) -> R + Sync,
+) -> Vec<(R, f64)> {
+    if team.is_none() || parts.len() < 2 {
+        return parts.into_iter().map(|p| (f(p), 0.0)).collect();
+    }
+    map_parts(team, parts, |p| {
+        let t0 = std::time::Instant::now();
+        let r = f(p);
+        (r, t0.elapsed().as_secs_f64())
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -11,8 +11,8 @@
 //! identical for any number of threads.
 
 use super::observer::{ContactKind, ContactReport, Observer, StepView};
-use super::par::{TransposedWriter, chunks, split_at_bounds, weighted_chunks};
-use super::team::{Team, map_parts};
+use super::par::{TransposedWriter, chunks, shared_chunks, split_at_bounds};
+use super::team::{Team, map_parts, map_parts_timed};
 use crate::boundary::{KinematicBody, KinematicId, Pose, Prepared, Wall, WallId};
 use crate::contact::batch::{PairBatch, PairSide};
 use crate::contact::{ContactHistory, ContactInput, hertz_mindlin};
@@ -240,6 +240,67 @@ fn prepared_walls<'a>(walls: &'a [Wall], kinematic: &[KinematicBody]) -> Vec<Pre
         .collect()
 }
 
+/// How fast each thread does a phase's work, measured: the contact phase's cost model (pairs, contacts,
+/// walls) and the integration's sphere count are only proxies of time, and one thread may run slower
+/// than the other on the same work (it fetches what the caller's serial steps between the phases last
+/// touched; on this project's 2-core machine the helper thread took 25-55 % longer on equal halves of
+/// the filling device). Each part's share of the work is its measured speed (work per second over the
+/// last 16 steps) relative to the others', averaged with the previous share. Only the split follows the
+/// timing: every body, pair and sum is computed the same way in the same order whichever part it falls
+/// in, so results stay bitwise identical.
+#[derive(Clone, Debug, Default)]
+struct PartBalance {
+    /// Share of the work of each part (sum 1); empty until measured.
+    share: Vec<Real>,
+    /// Work (the partition's units) and time (s) of each part since the last update.
+    work: Vec<Real>,
+    time: Vec<Real>,
+}
+
+impl PartBalance {
+    /// The shares for `parts` parts: the measured ones, or equal ones before any measurement (or when
+    /// the number of parts changed).
+    fn shares(&self, parts: usize) -> Vec<Real> {
+        if self.share.len() == parts { self.share.clone() } else { vec![1.0 / parts as Real; parts] }
+    }
+
+    /// Adds one phase run: the work and the time (s) of each part.
+    fn record(&mut self, work: &[Real], time: &[Real]) {
+        if self.work.len() != work.len() {
+            self.work = vec![0.0; work.len()];
+            self.time = vec![0.0; work.len()];
+        }
+        for k in 0..work.len() {
+            self.work[k] += work[k];
+            self.time[k] += time[k];
+        }
+    }
+
+    /// Turns the accumulated work and time into new shares (half the new speeds, half the old shares)
+    /// and starts accumulating afresh.
+    fn update(&mut self) {
+        let n = self.work.len();
+        if n < 2 || self.time.iter().any(|&t| t <= 0.0) || self.work.iter().any(|&w| w <= 0.0) {
+            self.work.clear();
+            self.time.clear();
+            return;
+        }
+        let speed: Vec<Real> = self.work.iter().zip(&self.time).map(|(w, t)| w / t).collect();
+        let total: Real = speed.iter().sum();
+        let old = self.shares(n);
+        // At least a fifth of an equal share, so that one bad sample (a descheduled thread) cannot
+        // starve a part.
+        let lo = 0.2 / n as Real;
+        self.share = speed.iter().zip(&old).map(|(s, o)| (0.5 * o + 0.5 * s / total).max(lo)).collect();
+        let sum: Real = self.share.iter().sum();
+        for s in &mut self.share {
+            *s /= sum;
+        }
+        self.work.clear();
+        self.time.clear();
+    }
+}
+
 /// ω of a body with orientation `q` and angular momentum `l` (isotropic shortcut ω = L / I).
 #[inline(always)]
 fn omega_of(b: &Body, q: &Quat, l: &Vec3) -> Vec3 {
@@ -351,6 +412,8 @@ pub struct DemWorld {
     timers: StageTimers,
     /// Cached partitions (by sphere count, by pairs) and what they were computed for.
     parts_cache: [Vec<usize>; 2],
+    /// How fast each thread measured in the integration phases and in the contact phase.
+    balance: [PartBalance; 2],
     parts_key: Option<(usize, usize, usize, u64, usize)>,
     needs_rebuild: bool,
     stats: StepStats,
@@ -390,6 +453,7 @@ impl DemWorld {
             team: None,
             timers: StageTimers::default(),
             parts_cache: [Vec::new(), Vec::new()],
+            balance: [PartBalance::default(), PartBalance::default()],
             parts_key: None,
             needs_rebuild: true,
             stats: StepStats::default(),
@@ -757,7 +821,10 @@ impl DemWorld {
             max2
         };
         let parts: Vec<_> = body_parts.into_iter().zip(kin_parts).zip(xr_parts).collect();
-        let max2 = map_parts(self.team.as_ref(), parts, work).into_iter().fold(0.0, Real::max);
+        let (max2, times): (Vec<Real>, Vec<Real>) =
+            map_parts_timed(self.team.as_ref(), parts, work).into_iter().unzip();
+        let max2 = max2.into_iter().fold(0.0, Real::max);
+        self.record_part_times(&body_bounds, false, &times);
         if have_ref { max2 } else { Real::INFINITY }
     }
 
@@ -1107,13 +1174,16 @@ impl DemWorld {
         self.row_cost.resize(n, 1);
         let cost_parts = split_at_bounds(&mut self.row_cost, &sphere_bounds);
         let items: Vec<_> = ranges.into_iter().zip(out_parts).zip(hist_parts).zip(acc_parts).zip(cost_parts).collect();
-        let results: Vec<(usize, WallPart)> = map_parts(self.team.as_ref(), items, work);
+        let results = map_parts_timed(self.team.as_ref(), items, work);
         let mut pair_contacts = 0;
         let mut parts = Vec::with_capacity(results.len());
-        for (pc, part) in results {
+        let mut times = Vec::with_capacity(results.len());
+        for ((pc, part), t) in results {
             pair_contacts += pc;
             parts.push(part);
+            times.push(t);
         }
+        self.record_part_times(&bp, true, &times);
         self.wall_contacts = WallStore { parts };
         self.stats = StepStats {
             listed_pairs: self.nlist.len(),
@@ -1169,50 +1239,78 @@ impl DemWorld {
                 (b.v, b.l) = (v, l);
             }
         };
-        map_parts(self.team.as_ref(), parts, work);
+        let times: Vec<Real> = map_parts_timed(self.team.as_ref(), parts, work).into_iter().map(|r| r.1).collect();
+        self.record_part_times(&bounds, false, &times);
     }
 
     /// The bodies split into one contiguous part per thread: balanced by spheres plus listed pairs for
-    /// the contact phase (`by_pairs`), by spheres for the integration phases. (One split for all phases
-    /// would keep more data in each core's cache, but the half list gives early spheres more pairs, so
-    /// that split leaves the integration phases unbalanced, which measured slower.)
+    /// the contact phase (`by_pairs`), by spheres for the integration phases, each weighted by the
+    /// threads' measured speed in that phase ([`PartBalance`]). (One split for all phases would keep
+    /// more data in each core's cache, but the half list gives early spheres more pairs, so that split
+    /// leaves the integration phases unbalanced, which measured slower.)
     fn body_partition(&mut self, by_pairs: bool) -> Vec<usize> {
         let key = (self.threads(), self.bodies.len(), self.kin.len(), self.nlist.builds, self.nlist.len());
-        // The contact phase's split follows the measured costs, refreshed every 16 steps.
+        // The split follows the measured costs and speeds, refreshed every 16 steps.
         if self.parts_key != Some(key) || (by_pairs && self.steps.is_multiple_of(16)) {
+            for b in &mut self.balance {
+                b.update();
+            }
             self.parts_cache = [self.compute_partition(false), self.compute_partition(true)];
             self.parts_key = Some(key);
         }
         self.parts_cache[by_pairs as usize].clone()
     }
 
+    /// The work of each part of `bounds` (a partition of the bodies) in the units the partition
+    /// balances: spheres plus the last step's contact costs (`by_pairs`), or spheres.
+    fn part_work(&self, bounds: &[usize], by_pairs: bool) -> Vec<Real> {
+        let sb = self.sphere_bounds(bounds);
+        let costed = by_pairs && self.row_cost.len() == self.kin.len();
+        sb.windows(2)
+            .map(|w| {
+                if costed {
+                    self.row_cost[w[0]..w[1]].iter().map(|&c| Real::from(c)).sum()
+                } else {
+                    (w[1] - w[0]) as Real
+                }
+            })
+            .collect()
+    }
+
     fn compute_partition(&self, by_pairs: bool) -> Vec<usize> {
         let nb = self.bodies.len();
-        let ranges = if by_pairs && self.row_cost.len() == self.kin.len() && self.threads() > 1 {
+        // Parts by bodies: measured on the filling device (fewer than 256 billets, so not sorted in
+        // space, whose neighbours then lie in both parts), splitting fewer than 128 billets in two was
+        // no faster than one thread (22 against 20 µs a step).
+        let parts = (nb / self.grain.max(1)).clamp(1, self.threads());
+        let shares = self.balance[by_pairs as usize].shares(parts);
+        let bodies = &self.bodies;
+        let nk = self.kin.len();
+        let first = |b: usize| if b < nb { bodies[b].first as usize } else { nk };
+        let ranges = if by_pairs && self.row_cost.len() == self.kin.len() && parts > 1 {
             let mut prefix = Vec::with_capacity(self.kin.len() + 1);
             prefix.push(0usize);
             for &c in &self.row_cost {
                 prefix.push(prefix.last().unwrap() + c as usize);
             }
-            let bodies = &self.bodies;
-            let nk = self.kin.len();
-            weighted_chunks(nb, self.grain, self.threads(), |b| {
-                prefix[if b < nb { bodies[b].first as usize } else { nk }]
-            })
+            shared_chunks(nb, &shares, |b| prefix[first(b)])
         } else if by_pairs && self.nlist.row_start.len() == self.kin.len() + 1 {
             let rs = &self.nlist.row_start;
-            let bodies = &self.bodies;
-            let nk = self.kin.len();
-            weighted_chunks(nb, self.grain, self.threads(), |b| {
-                let s = if b < nb { bodies[b].first as usize } else { nk };
-                rs[s] as usize + 2 * s
-            })
+            shared_chunks(nb, &shares, |b| rs[first(b)] as usize + 2 * first(b))
         } else {
-            let bodies = &self.bodies;
-            let nk = self.kin.len();
-            weighted_chunks(nb, self.grain, self.threads(), |b| if b < nb { bodies[b].first as usize } else { nk })
+            shared_chunks(nb, &shares, first)
         };
         std::iter::once(0).chain(ranges.iter().map(|r| r.end)).collect()
+    }
+
+    /// Adds a phase's per-part times (s) to the balance of its partition (`by_pairs`: the contact
+    /// phase's; otherwise the integration phases').
+    fn record_part_times(&mut self, bounds: &[usize], by_pairs: bool, times: &[Real]) {
+        if times.len() < 2 {
+            return;
+        }
+        let work = self.part_work(bounds, by_pairs);
+        self.balance[by_pairs as usize].record(&work, times);
     }
 
     /// First sphere of each body bound.
@@ -1376,5 +1474,40 @@ impl DemWorld {
             c.hist.xi.iter().for_each(|&x| eat(x));
         }
         h
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bench::BenchCase;
+
+    /// The work is split by the threads' measured speeds, so the split changes from run to run; the
+    /// results must not. Here the shares are skewed by hand, differently every step (15–85 % to the
+    /// first part, the phases the other way round), and two threads still give one thread's state bit
+    /// for bit.
+    #[test]
+    fn any_split_of_the_work_gives_the_same_bits() {
+        let run = |threads: usize, skew: bool| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| {
+                let mut w = BenchCase::Clump200.build(3);
+                w.set_parallel_grain(16);
+                for k in 0..1_500u64 {
+                    if skew {
+                        let s = 0.15 + 0.7 * ((k * 37 % 100) as Real / 100.0);
+                        let fixed = |s: Real| PartBalance { share: vec![s, 1.0 - s], ..Default::default() };
+                        w.balance = [fixed(s), fixed(1.0 - s)];
+                        w.parts_key = None;
+                    }
+                    w.step();
+                }
+                assert!(w.stats().pair_contacts > 0);
+                w.state_hash()
+            })
+        };
+        let one = run(1, false);
+        assert_eq!(run(2, true), one);
+        assert_eq!(run(2, false), one);
     }
 }
