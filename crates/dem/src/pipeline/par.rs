@@ -19,24 +19,7 @@ pub(crate) fn weighted_chunks(
     cum: impl Fn(usize) -> usize,
 ) -> Vec<Range<usize>> {
     let k = (n / grain.max(1)).clamp(1, threads.max(1));
-    if k == 1 || n == 0 {
-        return std::iter::once(0..n).collect();
-    }
-    let total = cum(n).max(1);
-    let mut bounds = vec![0usize];
-    let mut i = 0;
-    for c in 1..k {
-        let target = total * c / k;
-        while i < n && cum(i) < target {
-            i += 1;
-        }
-        if i > *bounds.last().unwrap() {
-            bounds.push(i);
-        }
-    }
-    bounds.push(n);
-    bounds.dedup();
-    bounds.windows(2).map(|w| w[0]..w[1]).collect()
+    shared_chunks(n, &vec![1.0; k], cum)
 }
 
 /// Splits `0..n` into `shares.len()` contiguous parts (fewer where parts would be empty) whose cumulative
