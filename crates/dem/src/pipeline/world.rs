@@ -301,6 +301,11 @@ impl PartBalance {
     }
 }
 
+/// The number of spheres in each part between consecutive sphere `bounds`.
+fn sphere_counts(bounds: &[usize]) -> Vec<Real> {
+    bounds.windows(2).map(|w| (w[1] - w[0]) as Real).collect()
+}
+
 /// ω of a body with orientation `q` and angular momentum `l` (isotropic shortcut ω = L / I).
 #[inline(always)]
 fn omega_of(b: &Body, q: &Quat, l: &Vec3) -> Vec3 {
@@ -824,7 +829,7 @@ impl DemWorld {
         let (max2, times): (Vec<Real>, Vec<Real>) =
             map_parts_timed(self.team.as_ref(), parts, work).into_iter().unzip();
         let max2 = max2.into_iter().fold(0.0, Real::max);
-        self.record_part_times(&body_bounds, false, &times);
+        self.record_part_times(false, &sphere_counts(&sphere_bounds), &times);
         if have_ref { max2 } else { Real::INFINITY }
     }
 
@@ -1166,7 +1171,9 @@ impl DemWorld {
                 start.push(wc.len() as u32);
                 cost[i - range.start] += 3 * (wc.len() - before) as u32;
             }
-            (pair_contacts, WallPart { first: range.start, start, contacts: wc })
+            // The part's work in the units its split balances, summed here in parallel.
+            let work: u64 = cost.iter().map(|&c| u64::from(c)).sum();
+            (pair_contacts, work as Real, WallPart { first: range.start, start, contacts: wc })
         };
         self.sphere_acc.resize(n, (Vec3::zeros(), Vec3::zeros()));
         let sphere_bounds: Vec<usize> = std::iter::once(0).chain(ranges.iter().map(|r| r.end)).collect();
@@ -1177,13 +1184,15 @@ impl DemWorld {
         let results = map_parts_timed(self.team.as_ref(), items, work);
         let mut pair_contacts = 0;
         let mut parts = Vec::with_capacity(results.len());
+        let mut work = Vec::with_capacity(results.len());
         let mut times = Vec::with_capacity(results.len());
-        for ((pc, part), t) in results {
+        for ((pc, w, part), t) in results {
             pair_contacts += pc;
             parts.push(part);
+            work.push(w);
             times.push(t);
         }
-        self.record_part_times(&bp, true, &times);
+        self.record_part_times(true, &work, &times);
         self.wall_contacts = WallStore { parts };
         self.stats = StepStats {
             listed_pairs: self.nlist.len(),
@@ -1200,6 +1209,7 @@ impl DemWorld {
         let verlet = self.params.integrator == Integrator::VelocityVerlet;
         let g = self.gravity();
         let bounds = self.body_partition(false);
+        let sphere_bounds = self.sphere_bounds(&bounds);
         let parts = split_at_bounds(&mut self.bodies, &bounds);
         let nl = &self.nlist;
         let shares = &self.pair_shares;
@@ -1240,7 +1250,7 @@ impl DemWorld {
             }
         };
         let times: Vec<Real> = map_parts_timed(self.team.as_ref(), parts, work).into_iter().map(|r| r.1).collect();
-        self.record_part_times(&bounds, false, &times);
+        self.record_part_times(false, &sphere_counts(&sphere_bounds), &times);
     }
 
     /// The bodies split into one contiguous part per thread: balanced by spheres plus listed pairs for
@@ -1259,22 +1269,6 @@ impl DemWorld {
             self.parts_key = Some(key);
         }
         self.parts_cache[by_pairs as usize].clone()
-    }
-
-    /// The work of each part of `bounds` (a partition of the bodies) in the units the partition
-    /// balances: spheres plus the last step's contact costs (`by_pairs`), or spheres.
-    fn part_work(&self, bounds: &[usize], by_pairs: bool) -> Vec<Real> {
-        let sb = self.sphere_bounds(bounds);
-        let costed = by_pairs && self.row_cost.len() == self.kin.len();
-        sb.windows(2)
-            .map(|w| {
-                if costed {
-                    self.row_cost[w[0]..w[1]].iter().map(|&c| Real::from(c)).sum()
-                } else {
-                    (w[1] - w[0]) as Real
-                }
-            })
-            .collect()
     }
 
     fn compute_partition(&self, by_pairs: bool) -> Vec<usize> {
@@ -1303,14 +1297,12 @@ impl DemWorld {
         std::iter::once(0).chain(ranges.iter().map(|r| r.end)).collect()
     }
 
-    /// Adds a phase's per-part times (s) to the balance of its partition (`by_pairs`: the contact
-    /// phase's; otherwise the integration phases').
-    fn record_part_times(&mut self, bounds: &[usize], by_pairs: bool, times: &[Real]) {
-        if times.len() < 2 {
-            return;
+    /// Adds a phase's per-part work (in the units its partition balances: spheres, or the contact
+    /// costs for the contact phase, `by_pairs`) and times (s) to the balance of that partition.
+    fn record_part_times(&mut self, by_pairs: bool, work: &[Real], times: &[Real]) {
+        if times.len() >= 2 {
+            self.balance[by_pairs as usize].record(work, times);
         }
-        let work = self.part_work(bounds, by_pairs);
-        self.balance[by_pairs as usize].record(&work, times);
     }
 
     /// First sphere of each body bound.
