@@ -16,6 +16,7 @@ use super::team::{Team, map_parts, map_parts_timed};
 use crate::boundary::{KinematicBody, KinematicId, Pose, Prepared, Wall, WallId};
 use crate::contact::batch::{PairBatch, PairSide};
 use crate::contact::{ContactHistory, ContactInput, hertz_mindlin};
+use crate::dynamics::Rotation4;
 use crate::dynamics::{ClumpTemplate, Integrator, omega_from_angular_momentum};
 use crate::factory::ParticleFactory;
 use crate::geometry::neighbor::{CellGrid, NeighborList};
@@ -304,6 +305,59 @@ impl PartBalance {
 /// The number of spheres in each part between consecutive sphere `bounds`.
 fn sphere_counts(bounds: &[usize]) -> Vec<Real> {
     bounds.windows(2).map(|w| (w[1] - w[0]) as Real).collect()
+}
+
+/// The first half of velocity Verlet for `bodies`: half kick of the velocity and the angular momentum,
+/// drift of the centre, and the rotation with its new ω. The rotations run four bodies of a kind
+/// (isotropic or not) at a time ([`Rotation4`]: the same bits as one at a time), so that their chains
+/// of square roots and divisions overlap.
+fn first_half_kick(bodies: &mut [Body], dt: Real) {
+    let rotate = |bodies: &mut [Body], idx: &[usize; 4], n: usize, isotropic: bool| {
+        // Unused lanes repeat the last body; their results are dropped.
+        let lane = |k: usize| &bodies[idx[k.min(n - 1)]];
+        let mut r = Rotation4 {
+            q: std::array::from_fn(|k| lane(k).q),
+            inv_inertia: std::array::from_fn(|k| lane(k).inv_inertia),
+            l: std::array::from_fn(|k| lane(k).l),
+            w: [Vec3::zeros(); 4],
+        };
+        r.run(dt, isotropic);
+        for k in 0..n {
+            let b = &mut bodies[idx[k]];
+            (b.q, b.w) = (r.q[k], r.w[k]);
+        }
+    };
+    // Bodies waiting for their rotation: [not isotropic, isotropic].
+    let mut pending = [([0usize; 4], 0usize); 2];
+    for k in 0..bodies.len() {
+        let b = &mut bodies[k];
+        // Work on locals and store once: re-reading fields just written through wider or narrower
+        // stores stalls on store forwarding.
+        let (mut x, mut v, mut l) = (b.x, b.v, b.l);
+        v += b.force * (0.5 * dt * b.inv_mass);
+        x += v * dt;
+        l += b.torque * (0.5 * dt);
+        (b.x, b.v, b.l) = (x, v, l);
+        let iso = b.isotropic;
+        let (idx, n) = &mut pending[iso as usize];
+        idx[*n] = k;
+        *n += 1;
+        if *n == 4 {
+            if iso {
+                rotate(bodies, idx, 4, true);
+            } else {
+                rotate(bodies, idx, 4, false);
+            }
+            *n = 0;
+        }
+    }
+    let [(idx0, n0), (idx1, n1)] = pending;
+    if n0 > 0 {
+        rotate(bodies, &idx0, n0, false);
+    }
+    if n1 > 0 {
+        rotate(bodies, &idx1, n1, true);
+    }
 }
 
 /// ω of a body with orientation `q` and angular momentum `l` (isotropic shortcut ω = L / I).
@@ -792,19 +846,12 @@ impl DemWorld {
         type Part<'p> = ((&'p mut [Body], &'p mut [SphereKin]), &'p mut [[Real; 4]]);
         let work = |((bodies, kin), xr): Part<'_>| -> Real {
             let base = kin.first().map(|_| bodies[0].first as usize).unwrap_or(0);
+            if verlet {
+                first_half_kick(bodies, dt);
+            }
             let mut max2: Real = 0.0;
-            for b in bodies.iter_mut() {
-                // Work on locals and store once: re-reading fields just written through wider or
-                // narrower stores stalls on store forwarding (it was a quarter of this phase).
-                let (mut x, mut v, mut l, mut q, mut w) = (b.x, b.v, b.l, b.q, b.w);
-                if verlet {
-                    v += b.force * (0.5 * dt * b.inv_mass);
-                    x += v * dt;
-                    l += b.torque * (0.5 * dt);
-                    q = crate::dynamics::rotate_body(&q, &b.inv_inertia, &l, dt, b.isotropic);
-                    w = omega_of(b, &q, &l);
-                    (b.x, b.v, b.l, b.q, b.w) = (x, v, l, q, w);
-                }
+            for b in bodies.iter() {
+                let (x, v, q, w) = (b.x, b.v, b.q, b.w);
                 let s0 = b.first as usize - base;
                 for (k, s) in kin[s0..s0 + b.count as usize].iter_mut().enumerate() {
                     let (arm, sx, sv) = if b.centred {
