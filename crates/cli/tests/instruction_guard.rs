@@ -14,8 +14,10 @@
 //! valgrind decodes; it cannot decode AVX-512, so never `target-cpu=native` here), which is what ships.
 //! Records: 1,051 / 1,102 / 1,586 before the batched contact law and the x86-64-v3 build; 862 / 927
 //! / 1,066 with the device's analytic cuboid rake bars and rectangle plates (1,225 with them as meshes
-//! whose queries reject triangles by their plane, 1,288 without that); now 848 / 915 / 1,053, with the
-//! second sphere's pair shares in the transposed order (the force sums no longer test each pair).
+//! whose queries reject triangles by their plane, 1,288 without that); 848 / 915 / 1,053 with the
+//! second sphere's pair shares in the transposed order (the force sums no longer test each pair); now
+//! 872 / 859 / 999 with the first half-step's rotations four bodies at a time (more instructions for
+//! plain spheres, whose one division chain is short, but 2 % less time on box600; fewer for clumps).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -71,12 +73,12 @@ fn bench_case(case: &str, recorded: f64) {
 
 #[test]
 fn box600_instructions_per_sphere_step_stay_bounded() {
-    bench_case("box600", 848.0);
+    bench_case("box600", 872.0);
 }
 
 #[test]
 fn clump200_instructions_per_sphere_step_stay_bounded() {
-    bench_case("clump200", 915.0);
+    bench_case("clump200", 859.0);
 }
 
 /// The whole seed-filling device (meshed rake bars on the moving chain, box planes, counter): 120 billets
@@ -112,6 +114,6 @@ fn fill_instructions_per_sphere_step_stay_bounded() {
     assert_eq!(sb["billets_thrown"], 0, "the guard case changed: {sb}");
     // About 5,000 steps of 40 µs (20 % of the Rayleigh time) with 360 spheres.
     let steps = sb["steps"].as_u64().unwrap() - sa["steps"].as_u64().unwrap();
-    check("fill (chain running)", (b - a) as f64 / (steps as f64 * 360.0), 1053.0);
+    check("fill (chain running)", (b - a) as f64 / (steps as f64 * 360.0), 999.0);
     let _ = std::fs::remove_dir_all(&dir);
 }
