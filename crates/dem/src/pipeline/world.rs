@@ -985,9 +985,6 @@ impl DemWorld {
         // Wall candidates: a wall farther than r + skin can only reach a sphere after the sphere or the
         // wall moved skin/2, which triggers a rebuild (walls of unbounded shape on moving bodies are
         // always tested).
-        let mut start = Vec::with_capacity(self.kin.len() + 1);
-        start.push(0u32);
-        let mut cand = Vec::new();
         let mut reach = vec![0.0; self.kinematic.len()];
         for w in &self.walls {
             reach[w.body] = Real::max(reach[w.body], w.reach_m());
@@ -1006,21 +1003,38 @@ impl DemWorld {
             })
             .collect();
         let prepared = prepared_walls(&self.walls, &self.kinematic);
-        let (mut scratch, mut mesh_out, mut hits) = (Vec::new(), Vec::new(), Vec::new());
-        for s in &self.kin {
-            for (wi, p) in prepared.iter().enumerate() {
-                let keep = if fixed[wi] {
-                    hits.clear();
-                    p.sphere_contacts(&s.x, s.r + self.skin, &mut scratch, &mut mesh_out, &mut hits);
-                    !hits.is_empty()
-                } else {
-                    true
-                };
-                if keep {
-                    cand.push(wi as u32);
+        // Sphere by sphere, in parallel parts of consecutive spheres (the walls of a device are many,
+        // and a caller alone here kept the other threads waiting); the parts join in sphere order.
+        let (kin, skin) = (&self.kin, self.skin);
+        let ranges = chunks(kin.len(), self.grain, self.threads());
+        let blocks = map_parts(self.team.as_ref(), ranges, |r| {
+            let (mut scratch, mut mesh_out, mut hits) = (Vec::new(), Vec::new(), Vec::new());
+            let mut ends = Vec::with_capacity(r.len());
+            let mut cand = Vec::new();
+            for s in &kin[r] {
+                for (wi, p) in prepared.iter().enumerate() {
+                    let keep = if fixed[wi] {
+                        hits.clear();
+                        p.sphere_contacts(&s.x, s.r + skin, &mut scratch, &mut mesh_out, &mut hits);
+                        !hits.is_empty()
+                    } else {
+                        true
+                    };
+                    if keep {
+                        cand.push(wi as u32);
+                    }
                 }
+                ends.push(cand.len() as u32);
             }
-            start.push(cand.len() as u32);
+            (ends, cand)
+        });
+        let mut start = Vec::with_capacity(self.kin.len() + 1);
+        start.push(0u32);
+        let mut cand = Vec::new();
+        for (ends, part) in blocks {
+            let base = cand.len() as u32;
+            start.extend(ends.iter().map(|e| e + base));
+            cand.extend(part);
         }
         self.wall_cand_start = start;
         self.wall_cand = cand;
