@@ -27,8 +27,7 @@ pub enum Integrator {
 /// inverse principal moments `inv_inertia` (1/(kg·m²)) and world angular momentum `l` (kg·m²/s).
 #[inline]
 pub fn omega_from_angular_momentum_full(q: &Quat, inv_inertia: &Vec3, l: &Vec3) -> Vec3 {
-    let lb = q.inverse_transform_vector(l);
-    q.transform_vector(&lb.component_mul(inv_inertia))
+    omega_full_lanes(q, inv_inertia, l)
 }
 
 /// As [`omega_from_angular_momentum_full`], with the isotropic shortcut ω = L / I.
@@ -96,7 +95,7 @@ impl Rotation4 {
 
 use simba::simd::{SimdRealField, SimdValue};
 
-/// [`omega_from_angular_momentum_full`] for any lane type.
+/// [`omega_from_angular_momentum_full`] for any lane type (one body: `Real`; four: [`Lanes4`]).
 #[inline(always)]
 fn omega_full_lanes<T: SimdRealField + Copy>(
     q: &nalgebra::UnitQuaternion<T>,

@@ -16,8 +16,7 @@ use super::team::{Team, map_parts, map_parts_timed};
 use crate::boundary::{KinematicBody, KinematicId, Pose, Prepared, Wall, WallId};
 use crate::contact::batch::{PairBatch, PairSide};
 use crate::contact::{ContactHistory, ContactInput, hertz_mindlin};
-use crate::dynamics::Rotation4;
-use crate::dynamics::{ClumpTemplate, Integrator, omega_from_angular_momentum};
+use crate::dynamics::{ClumpTemplate, Integrator, Rotation4, omega_from_angular_momentum};
 use crate::factory::ParticleFactory;
 use crate::geometry::neighbor::{CellGrid, NeighborList};
 use crate::material::{ContactOptions, MaterialId, MaterialTable, RollingModel};
@@ -343,11 +342,7 @@ fn first_half_kick(bodies: &mut [Body], dt: Real) {
         idx[*n] = k;
         *n += 1;
         if *n == 4 {
-            if iso {
-                rotate(bodies, idx, 4, true);
-            } else {
-                rotate(bodies, idx, 4, false);
-            }
+            rotate(bodies, idx, 4, iso);
             *n = 0;
         }
     }
