@@ -156,6 +156,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--liggghts", default=None, help="LIGGGHTS binary (default: liggghts on PATH)")
     ap.add_argument("--steps", action="append", default=[], metavar="CASE=SETTLE,TIMED",
                     help="override the peer's settle/timed step counts for a case (repeatable)")
+    ap.add_argument("--clump-start", choices=lg.CLUMP_START_CHOICES, default="lattice",
+                    help="the peer's clump200 start: canetwin's lattice (default, the same start as ours) or "
+                         "random insertion (the peer's start before 2026-12-23; ours stays on the lattice)")
     ap.add_argument("--timeout", type=float, default=None, help="per-run timeout in seconds")
     ap.add_argument("--keep", type=Path, default=None, help="copy each peer run directory here")
     ap.add_argument("--concurrent", action="store_true",
@@ -178,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
 
     results = []
     for case_name, n in plan:
-        case = lg.case_with_steps(case_name, *steps.get(case_name, (None, None)))
+        case = lg.case_with_steps(case_name, *steps.get(case_name, (None, None)), a.clump_start)
         ours_runs, peer_runs = [], []
         for p in range(a.pairs):
             if a.concurrent and n == 1 and do_ours and do_peer:

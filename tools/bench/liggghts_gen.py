@@ -52,6 +52,7 @@ class Case:
     timed_steps: int = 50_000
     ranks: tuple[int, ...] = (1, 2)
     seed: int = 20240611
+    clump_start: str = "lattice"  # clumps: "lattice" (canetwin's start) or "random" (insert/pack at random)
 
     @property
     def input_name(self) -> str:
@@ -88,6 +89,69 @@ def lattice_positions(case: Case, rng: random.Random) -> list[tuple[float, float
         z = a / 2 + a * k + rng.uniform(-LATTICE_JITTER, LATTICE_JITTER)
         out.append((x, y, z))
     return out
+
+
+# canetwin's clump200 start (crates/dem/src/bench.rs): clumps along x on a 7 x 8 x 4 lattice, the first
+# site at (27.5, 26, 26) mm, spacing (55, 32, 32) mm, every centre at least one bounding radius (25 mm)
+# from the walls, which is where LIGGGHTS's fix insert/pack places a multisphere body.
+CLUMP_LATTICE_FIRST = (0.0275, 0.026, 0.026)  # m
+CLUMP_LATTICE_SPACING = (0.055, 0.032, 0.032)  # m
+CLUMP_LATTICE_N = (7, 8)  # sites along x and y per layer
+CLUMP_START_CHOICES = ("lattice", "random")
+
+
+def primes_from(start: int, n: int) -> list[int]:
+    """The first n primes >= start (LIGGGHTS wants prime seeds above 10000)."""
+    out: list[int] = []
+    k = start
+    while len(out) < n:
+        if k > 1 and all(k % p for p in range(2, math.isqrt(k) + 1)):
+            out.append(k)
+        k += 1
+    return out
+
+
+def clump_lattice_sites(case: Case) -> list[tuple[float, float, float]]:
+    """Sites of canetwin's clump lattice, i fastest, then j, then k (no jitter: the peer draws each
+    centre in a cube of +-LATTICE_JITTER around its site)."""
+    (x0, y0, z0), (ax, ay, az), (nx, ny) = CLUMP_LATTICE_FIRST, CLUMP_LATTICE_SPACING, CLUMP_LATTICE_N
+    out = []
+    for s in range(case.n_clumps):
+        i, j, k = s % nx, (s // nx) % ny, s // (nx * ny)
+        out.append((x0 + ax * i, y0 + ay * j, z0 + az * k))
+    margin = 0.025 + LATTICE_JITTER
+    for (x, y, z) in out:
+        if min(x, y, z) < margin or x > case.lx - margin or y > case.ly - margin or z > case.lz - margin:
+            raise ValueError(f"{case.name}: clump site {(x, y, z)} closer than {margin} m to a wall")
+    return out
+
+
+def write_clump_insert(case: Case, workdir: Path) -> None:
+    """clump_insert.in and clump_uninsert.in, included by in.clump: the insertion of the clumps, from
+    canetwin's lattice (one fix insert/pack per site, the clump along x) or at random."""
+    if case.clump_start == "lattice":
+        j = LATTICE_JITTER
+        ins, unins = [], []
+        seeds = primes_from(10007, case.n_clumps)
+        for s, ((x, y, z), seed) in enumerate(zip(clump_lattice_sites(case), seeds)):
+            ins.append(f"region s{s} block {x - j:.6f} {x + j:.6f} {y - j:.6f} {y + j:.6f} "
+                       f"{z - j:.6f} {z + j:.6f} units box")
+            ins.append(f"fix ins{s} all insert/pack seed {seed} distributiontemplate pdd1 maxattempt 500 "
+                       f"insert_every once overlapcheck yes orientation constant 1.0 0.0 0.0 0.0 "
+                       f"vel constant 0. 0. 0. region s{s} particles_in_region 1 ntry_mc 10000")
+            unins.append(f"unfix ins{s}")
+    elif case.clump_start == "random":
+        # Clump centres at least one bounding radius (25 mm) + 1 mm from every wall.
+        m = 0.026
+        ins = [f"region ins block {m} {case.lx - m!r} {m} {case.ly - m!r} {m} {case.lz - m!r} units box",
+               "fix ins all insert/pack seed 49979687 distributiontemplate pdd1 maxattempt 500 "
+               "insert_every once overlapcheck yes orientation random vel constant 0. 0. 0. "
+               f"region ins particles_in_region {case.n_clumps} ntry_mc 100000"]
+        unins = ["unfix ins"]
+    else:
+        raise ValueError(f"clump start {case.clump_start!r}: expected one of {CLUMP_START_CHOICES}")
+    (workdir / "clump_insert.in").write_text("\n".join(ins) + "\n")
+    (workdir / "clump_uninsert.in").write_text("\n".join(unins) + "\n")
 
 
 def write_box_data(case: Case, path: Path) -> None:
@@ -131,7 +195,7 @@ def prepare(case: Case, workdir: Path) -> list[str]:
         write_box_data(case, workdir / f"{case.name}.data")
         args += ["-var", "datafile", f"{case.name}.data"]
     else:
-        args += ["-var", "nclumps", str(case.n_clumps)]
+        write_clump_insert(case, workdir)
     return args
 
 
@@ -317,6 +381,8 @@ def run_peer(case: Case, ranks: int, binary: str | None = None, keep: Path | Non
             "settle_steps": case.settle_steps,
             "command": " ".join(cmd),
         }
+        if case.kind == "clump":
+            res["clump_start"] = case.clump_start
         if "settle_contact_atom_avg" in log:
             res["settle_contact_atom_avg"] = log["settle_contact_atom_avg"]
         if analyse_dumps:
@@ -335,8 +401,11 @@ def run_peer(case: Case, ranks: int, binary: str | None = None, keep: Path | Non
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def case_with_steps(name: str, settle: int | None = None, timed: int | None = None) -> Case:
+def case_with_steps(name: str, settle: int | None = None, timed: int | None = None,
+                    clump_start: str | None = None) -> Case:
     c = CASES[name]
+    if clump_start is not None:
+        c = replace(c, clump_start=clump_start)
     if settle is not None:
         c = replace(c, settle_steps=settle)
     if timed is not None:
@@ -358,8 +427,10 @@ def main(argv: list[str] | None = None) -> int:
     for p in (w, r):
         p.add_argument("--settle", type=int, help="settle-phase steps (default: case value)")
         p.add_argument("--timed", type=int, help="timed-phase steps (default: case value)")
+        p.add_argument("--clump-start", choices=CLUMP_START_CHOICES, default=None,
+                       help="clump200: canetwin's lattice (default) or random insertion")
     a = ap.parse_args(argv)
-    case = case_with_steps(a.case, a.settle, a.timed)
+    case = case_with_steps(a.case, a.settle, a.timed, a.clump_start)
     if a.cmd == "write":
         args = prepare(case, a.dir)
         print("liggghts " + " ".join(args))

@@ -18,6 +18,8 @@
 //! second sphere's pair shares in the transposed order (the force sums no longer test each pair); now
 //! 872 / 859 / 999 with the first half-step's rotations four bodies at a time (more instructions for
 //! plain spheres, whose one division chain is short, but 2 % less time on box600; fewer for clumps).
+//! clump200 819 since its lattice starts a bounding radius from the walls, as the peer's (2026-12-23:
+//! the same code, a different state 2,000 steps in).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -78,7 +80,7 @@ fn box600_instructions_per_sphere_step_stay_bounded() {
 
 #[test]
 fn clump200_instructions_per_sphere_step_stay_bounded() {
-    bench_case("clump200", 859.0);
+    bench_case("clump200", 819.0);
 }
 
 /// The whole seed-filling device (meshed rake bars on the moving chain, box planes, counter): 120 billets

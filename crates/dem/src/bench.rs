@@ -1,6 +1,6 @@
 //! The standard benchmark cases of `spec/performance.md`, built identically to the LIGGGHTS peer
-//! inputs in `tools/bench/`: a closed box of 6 planes, gravity −z, spheres (or 3-sphere clumps) on a
-//! jittered cubic lattice at rest, settled, then timed.
+//! inputs in `tools/bench/`: a closed box of 6 planes, gravity −z, spheres (or 3-sphere clumps, all
+//! along x) on a jittered lattice at rest, settled, then timed.
 
 use crate::boundary::WallShape;
 use crate::dynamics::ClumpTemplate;
@@ -105,10 +105,13 @@ impl BenchCase {
             }
             BenchCase::Clump200 => {
                 let t = w.add_template(ClumpTemplate::row(3, 0.025, 0.05, 1000.0, 96));
-                let (nx, ny) = (7usize, 9usize);
+                // Clumps along x on a 7 × 8 × 4 lattice (55 × 32 × 32 mm), every centre at least a
+                // bounding radius (25 mm) from the walls: LIGGGHTS inserts a multisphere body only
+                // there, and the peer (`tools/bench/liggghts/in.clump`) starts from this lattice too.
+                let (nx, ny) = (7usize, 8usize);
                 for s in 0..200 {
                     let (i, j, k) = (s % nx, (s / nx) % ny, s / (nx * ny));
-                    let p = Vec3::new(0.0275 + 0.055 * i as Real, 0.016 + 0.032 * j as Real, 0.016 + 0.032 * k as Real)
+                    let p = Vec3::new(0.0275 + 0.055 * i as Real, 0.026 + 0.032 * j as Real, 0.026 + 0.032 * k as Real)
                         + jit(&mut rng);
                     w.add_body(&BodySpec {
                         template: t,

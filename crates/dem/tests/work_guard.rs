@@ -70,7 +70,8 @@ fn box600_work_per_sphere_step_stays_bounded() {
 
 #[test]
 fn clump200_work_per_sphere_step_stays_bounded() {
-    let collapse = Work { listed_pairs: 2.199, kernel_calls: 0.3934, wall_queries: 0.5005, builds: 11 };
-    let settled = Work { listed_pairs: 4.322, kernel_calls: 1.607, wall_queries: 0.505, builds: 0 };
+    // Recorded on 2026-12-23 (the lattice moved a bounding radius from the walls, as the peer's).
+    let collapse = Work { listed_pairs: 2.167, kernel_calls: 0.2961, wall_queries: 0.2603, builds: 14 };
+    let settled = Work { listed_pairs: 4.605, kernel_calls: 1.517, wall_queries: 0.525, builds: 0 };
     both(BenchCase::Clump200, "clump200", collapse, settled);
 }

@@ -1541,7 +1541,7 @@ mod tests {
             pool.install(|| {
                 let mut w = BenchCase::Clump200.build(3);
                 w.set_parallel_grain(16);
-                for k in 0..1_500u64 {
+                for k in 0..3_000u64 {
                     if skew {
                         let s = 0.15 + 0.7 * ((k * 37 % 100) as Real / 100.0);
                         let fixed = |s: Real| PartBalance { share: vec![s, 1.0 - s], ..Default::default() };
