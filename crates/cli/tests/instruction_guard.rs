@@ -18,8 +18,9 @@
 //! second sphere's pair shares in the transposed order (the force sums no longer test each pair); now
 //! 872 / 859 / 999 with the first half-step's rotations four bodies at a time (more instructions for
 //! plain spheres, whose one division chain is short, but 2 % less time on box600; fewer for clumps).
-//! clump200 819 since its lattice starts a bounding radius from the walls, as the peer's (2026-12-23:
-//! the same code, a different state 2,000 steps in).
+//! Since 2026-12-23: clump200 820, its lattice a bounding radius from the walls as the peer's (the same
+//! code, a different state 2,000 steps in); box600 783, plain spheres' orientations no longer
+//! integrated (`SimParams::sphere_orientation`).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -75,12 +76,12 @@ fn bench_case(case: &str, recorded: f64) {
 
 #[test]
 fn box600_instructions_per_sphere_step_stay_bounded() {
-    bench_case("box600", 872.0);
+    bench_case("box600", 783.0);
 }
 
 #[test]
 fn clump200_instructions_per_sphere_step_stay_bounded() {
-    bench_case("clump200", 819.0);
+    bench_case("clump200", 820.0);
 }
 
 /// The whole seed-filling device (meshed rake bars on the moving chain, box planes, counter): 120 billets

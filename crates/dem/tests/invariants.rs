@@ -249,3 +249,68 @@ fn skin_and_rebuild_schedule_do_not_change_the_result() {
     assert!(na > 5 * nb, "rebuild counts {na} vs {nb}");
     assert!(a == b, "results depend on the rebuild schedule");
 }
+
+/// A plain sphere's orientation enters nothing of its motion: with `sphere_orientation` off (the
+/// default) it stays at its start and every other quantity of the run — positions, velocities,
+/// angular velocities and momenta, contact forces and torques — is the same bits as with it on, where
+/// the spheres do turn. Spheres of two sizes rolling, sliding and colliding on a plane with friction
+/// and rolling friction, under both integrators, and one clump among them (which always rotates).
+#[test]
+fn plain_spheres_move_the_same_bits_whether_their_orientation_is_integrated_or_not() {
+    for integrator in [Integrator::VelocityVerlet, Integrator::Euler] {
+        let run = |orient: bool| {
+            let (mats, m) = one_material(0.5, 0.4, 0.05);
+            let mut p = SimParams::new(1e-5);
+            p.integrator = integrator;
+            p.contact.rolling = RollingModel::ConstantTorque;
+            p.sphere_orientation = orient;
+            let mut w = DemWorld::new(p, mats);
+            w.add_fixed_wall("floor", WallShape::Plane { point: Vec3::zeros(), normal: Vec3::z() }, m);
+            for k in 0..12 {
+                let (r, x) = (if k % 2 == 0 { 0.01 } else { 0.014 }, 0.018 * k as f64);
+                let v = Vec3::new(if k % 3 == 0 { 0.8 } else { -0.3 }, 0.1 * (k % 4) as f64, -0.2);
+                sphere_at(&mut w, m, r, Vec3::new(x, 0.004 * (k % 3) as f64, r + 0.002 * (k % 2) as f64), v);
+            }
+            let t = w.add_template(ClumpTemplate::row(3, 0.02, 0.04, 1000.0, 32));
+            w.add_body(&BodySpec {
+                template: t,
+                material: m,
+                position: Vec3::new(0.1, 0.03, 0.02),
+                orientation: Quat::identity(),
+                velocity: Vec3::new(0.0, -0.5, -0.1),
+                omega: Vec3::new(3.0, 0.0, 1.0),
+            });
+            for _ in 0..20_000 {
+                w.step();
+            }
+            (0..w.body_count()).map(|k| w.body_state_at(k)).collect::<Vec<_>>()
+        };
+        let (off, on) = (run(false), run(true));
+        let bits = |v: &Vec3| v.map(f64::to_bits);
+        let mut turned = 0;
+        for (a, b) in off.iter().zip(&on) {
+            assert_eq!(a.id, b.id);
+            for (x, y) in [
+                (a.position, b.position),
+                (a.velocity, b.velocity),
+                (a.omega, b.omega),
+                (a.angular_momentum, b.angular_momentum),
+                (a.contact_force, b.contact_force),
+                (a.contact_torque, b.contact_torque),
+            ] {
+                assert_eq!(bits(&x), bits(&y), "{integrator:?}, body {}", a.id);
+            }
+            if a.template == off.last().unwrap().template {
+                // The clump rotates either way.
+                assert_eq!(a.orientation.coords.map(f64::to_bits), b.orientation.coords.map(f64::to_bits));
+                assert!(a.orientation.angle() > 0.1, "{integrator:?}: the clump turned");
+            } else {
+                assert_eq!(a.orientation, Quat::identity(), "{integrator:?}: a plain sphere's orientation stays");
+                if b.orientation.angle() > 0.1 {
+                    turned += 1;
+                }
+            }
+        }
+        assert!(turned >= 6, "{integrator:?}: with sphere_orientation on, {turned} of 12 spheres turned");
+    }
+}

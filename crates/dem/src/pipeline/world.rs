@@ -52,6 +52,13 @@ pub struct SimParams {
     /// Bodies whose centre of mass leaves this box are removed (billets thrown out); `None` keeps all.
     #[serde(default)]
     pub domain: Option<Aabb>,
+    /// Integrate the orientation of plain spheres (one-sphere bodies centred on their centre of mass).
+    /// Default `false`: a plain sphere's orientation enters nothing of its motion or its contacts, so
+    /// it is kept at its initial value (as LIGGGHTS's `nve/sphere` keeps none) and every position,
+    /// velocity, angular velocity and force is the same bits either way (tested); `true` rotates it
+    /// with its ω like any body, for output that shows spheres turning. Clumps always rotate.
+    #[serde(default)]
+    pub sphere_orientation: bool,
 }
 
 fn default_gravity() -> [Real; 3] {
@@ -68,6 +75,7 @@ impl SimParams {
             contact: ContactOptions::default(),
             skin_m: None,
             domain: None,
+            sphere_orientation: false,
         }
     }
 }
@@ -160,6 +168,8 @@ struct Body {
     isotropic: bool,
     /// One sphere at the centre of mass (a plain sphere): its sphere moves with the body, no lever arm.
     centred: bool,
+    /// The orientation is not integrated: a plain sphere without [`SimParams::sphere_orientation`].
+    fixed_q: bool,
     template: u32,
     first: u32,
     count: u32,
@@ -309,7 +319,8 @@ fn sphere_counts(bounds: &[usize]) -> Vec<Real> {
 /// The first half of velocity Verlet for `bodies`: half kick of the velocity and the angular momentum,
 /// drift of the centre, and the rotation with its new ω. The rotations run four bodies of a kind
 /// (isotropic or not) at a time ([`Rotation4`]: the same bits as one at a time), so that their chains
-/// of square roots and divisions overlap.
+/// of square roots and divisions overlap. A body whose orientation is not integrated (`fixed_q`)
+/// gets its ω = L / I alone, the isotropic ω of the rotation.
 fn first_half_kick(bodies: &mut [Body], dt: Real) {
     let rotate = |bodies: &mut [Body], idx: &[usize; 4], n: usize, isotropic: bool| {
         // Unused lanes repeat the last body; their results are dropped.
@@ -337,6 +348,10 @@ fn first_half_kick(bodies: &mut [Body], dt: Real) {
         x += v * dt;
         l += b.torque * (0.5 * dt);
         (b.x, b.v, b.l) = (x, v, l);
+        if b.fixed_q {
+            b.w = l * b.inv_inertia.x;
+            continue;
+        }
         let iso = b.isotropic;
         let (idx, n) = &mut pending[iso as usize];
         idx[*n] = k;
@@ -638,6 +653,7 @@ impl DemWorld {
         let id = self.next_id;
         self.next_id += 1;
         let first = self.kin.len() as u32;
+        let centred = t.len() == 1 && t.offsets[0] == Vec3::zeros();
         let b = Body {
             id,
             x: spec.position,
@@ -649,7 +665,8 @@ impl DemWorld {
             inv_mass: 1.0 / t.mass_kg,
             inv_inertia,
             isotropic,
-            centred: t.len() == 1 && t.offsets[0] == Vec3::zeros(),
+            centred,
+            fixed_q: centred && !self.params.sphere_orientation,
             template: spec.template as u32,
             first,
             count: t.len() as u32,
@@ -1299,7 +1316,9 @@ impl DemWorld {
                     v += force * (dt * b.inv_mass);
                     l += t * dt;
                     b.x += v * dt;
-                    b.q = crate::dynamics::rotate_body(&b.q, &b.inv_inertia, &l, dt, b.isotropic);
+                    if !b.fixed_q {
+                        b.q = crate::dynamics::rotate_body(&b.q, &b.inv_inertia, &l, dt, b.isotropic);
+                    }
                 }
                 b.w = omega_of(b, &b.q, &l);
                 (b.v, b.l) = (v, l);
