@@ -1122,17 +1122,22 @@ impl DemWorld {
                 }
                 batch.clear();
             };
+            // The scan's operands as locals (the list's columns, the sphere's centre and radius from
+            // `xr`, the same bits as `kin`), so that they stay in registers across the stores below.
+            let cols: &[u32] = &nl.cols;
             for i in range.clone() {
                 let ki = &kin[i];
+                let [xi, yi, zi, ri] = xr[i];
                 let row = i - range.start;
                 acc[row] = (Vec3::zeros(), Vec3::zeros());
-                cost[row] = 1 + nl.row(i).len() as u32;
-                for k in nl.row(i) {
-                    let j = nl.cols[k] as usize;
+                let pairs = nl.row(i);
+                cost[row] = 1 + pairs.len() as u32;
+                for k in pairs {
+                    let j = cols[k] as usize;
                     let pj = &xr[j];
-                    let d = Vec3::new(ki.x.x - pj[0], ki.x.y - pj[1], ki.x.z - pj[2]);
+                    let d = Vec3::new(xi - pj[0], yi - pj[1], zi - pj[2]);
                     let dist2 = d.norm_squared();
-                    let rs = ki.r + pj[3];
+                    let rs = ri + pj[3];
                     let slot = k - base;
                     if dist2 >= rs * rs {
                         // Only a contact that just opened needs clearing.
