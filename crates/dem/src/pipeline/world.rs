@@ -168,8 +168,6 @@ struct Body {
     isotropic: bool,
     /// One sphere at the centre of mass (a plain sphere): its sphere moves with the body, no lever arm.
     centred: bool,
-    /// The orientation is not integrated: a plain sphere without [`SimParams::sphere_orientation`].
-    fixed_q: bool,
     template: u32,
     first: u32,
     count: u32,
@@ -319,9 +317,9 @@ fn sphere_counts(bounds: &[usize]) -> Vec<Real> {
 /// The first half of velocity Verlet for `bodies`: half kick of the velocity and the angular momentum,
 /// drift of the centre, and the rotation with its new ω. The rotations run four bodies of a kind
 /// (isotropic or not) at a time ([`Rotation4`]: the same bits as one at a time), so that their chains
-/// of square roots and divisions overlap. A body whose orientation is not integrated (`fixed_q`)
-/// gets its ω = L / I alone, the isotropic ω of the rotation.
-fn first_half_kick(bodies: &mut [Body], dt: Real) {
+/// of square roots and divisions overlap. Unless `sphere_orientation` ([`SimParams`]), a plain
+/// sphere's orientation stays and it gets its ω = L / I alone, the isotropic ω of the rotation.
+fn first_half_kick(bodies: &mut [Body], dt: Real, sphere_orientation: bool) {
     let rotate = |bodies: &mut [Body], idx: &[usize; 4], n: usize, isotropic: bool| {
         // Unused lanes repeat the last body; their results are dropped.
         let lane = |k: usize| &bodies[idx[k.min(n - 1)]];
@@ -348,7 +346,7 @@ fn first_half_kick(bodies: &mut [Body], dt: Real) {
         x += v * dt;
         l += b.torque * (0.5 * dt);
         (b.x, b.v, b.l) = (x, v, l);
-        if b.fixed_q {
+        if b.centred && !sphere_orientation {
             b.w = l * b.inv_inertia.x;
             continue;
         }
@@ -653,7 +651,6 @@ impl DemWorld {
         let id = self.next_id;
         self.next_id += 1;
         let first = self.kin.len() as u32;
-        let centred = t.len() == 1 && t.offsets[0] == Vec3::zeros();
         let b = Body {
             id,
             x: spec.position,
@@ -665,8 +662,7 @@ impl DemWorld {
             inv_mass: 1.0 / t.mass_kg,
             inv_inertia,
             isotropic,
-            centred,
-            fixed_q: centred && !self.params.sphere_orientation,
+            centred: t.len() == 1 && t.offsets[0] == Vec3::zeros(),
             template: spec.template as u32,
             first,
             count: t.len() as u32,
@@ -846,6 +842,7 @@ impl DemWorld {
     /// sphere displacement since the last list build.
     fn phase_a(&mut self, dt: Real) -> Real {
         let verlet = self.params.integrator == Integrator::VelocityVerlet;
+        let sphere_orientation = self.params.sphere_orientation;
         let body_bounds = self.body_partition(false);
         let sphere_bounds = self.sphere_bounds(&body_bounds);
         let offsets = &self.offsets;
@@ -859,7 +856,7 @@ impl DemWorld {
         let work = |((bodies, kin), xr): Part<'_>| -> Real {
             let base = kin.first().map(|_| bodies[0].first as usize).unwrap_or(0);
             if verlet {
-                first_half_kick(bodies, dt);
+                first_half_kick(bodies, dt, sphere_orientation);
             }
             let mut max2: Real = 0.0;
             for b in bodies.iter() {
@@ -1285,6 +1282,7 @@ impl DemWorld {
     /// integration.
     fn phase_c(&mut self, dt: Real, integrate: bool) {
         let verlet = self.params.integrator == Integrator::VelocityVerlet;
+        let sphere_orientation = self.params.sphere_orientation;
         let g = self.gravity();
         let bounds = self.body_partition(false);
         let sphere_bounds = self.sphere_bounds(&bounds);
@@ -1321,7 +1319,7 @@ impl DemWorld {
                     v += force * (dt * b.inv_mass);
                     l += t * dt;
                     b.x += v * dt;
-                    if !b.fixed_q {
+                    if !b.centred || sphere_orientation {
                         b.q = crate::dynamics::rotate_body(&b.q, &b.inv_inertia, &l, dt, b.isotropic);
                     }
                 }
