@@ -5,7 +5,8 @@ For every case and thread/rank count it runs ours and the peer alternately
 (ours, peer, ours, peer, ...) --pairs times and prints the medians:
 
   box600   at 1 and 2 threads/ranks
-  clump200 at 1 (LIGGGHTS-PUBLIC multisphere is serial only)
+  clump200 at 1 (LIGGGHTS-PUBLIC multisphere is serial only; the peer starts from our clump
+           lattice, one fix insert/pack per site; --clump-start random for its old random start)
   box20k   at 1 and 2
 
 Ours:  <ours> bench --case CASE --threads N --json   (one JSON line on stdout)
