@@ -175,6 +175,15 @@ struct Body {
     torque: Vec3,
 }
 
+impl Body {
+    /// Whether its orientation is integrated: always for a clump, for a plain sphere only with
+    /// [`SimParams::sphere_orientation`] (`sphere_orientation`).
+    #[inline(always)]
+    fn rotates(&self, sphere_orientation: bool) -> bool {
+        !self.centred || sphere_orientation
+    }
+}
+
 /// What the contact kernel reads about a sphere.
 #[derive(Clone, Copy, Debug, Default)]
 struct SphereKin {
@@ -346,7 +355,7 @@ fn first_half_kick(bodies: &mut [Body], dt: Real, sphere_orientation: bool) {
         x += v * dt;
         l += b.torque * (0.5 * dt);
         (b.x, b.v, b.l) = (x, v, l);
-        if b.centred && !sphere_orientation {
+        if !b.rotates(sphere_orientation) {
             b.w = l * b.inv_inertia.x;
             continue;
         }
@@ -1319,7 +1328,7 @@ impl DemWorld {
                     v += force * (dt * b.inv_mass);
                     l += t * dt;
                     b.x += v * dt;
-                    if !b.centred || sphere_orientation {
+                    if b.rotates(sphere_orientation) {
                         b.q = crate::dynamics::rotate_body(&b.q, &b.inv_inertia, &l, dt, b.isotropic);
                     }
                 }
