@@ -21,6 +21,7 @@ fn main() {
     }
     let s = t.elapsed().as_secs_f64();
     let tm = w.timers();
+    let st = w.stats();
     let us = |x: f64| x / steps as f64 * 1e6;
     println!(
         "{} {}+{} steps: state {:016x}, {:.3} M sphere-steps/s; µs/step: first half {:.1}, integrate {:.1}, lists {:.1}, contacts {:.1}, other {:.1}",
@@ -34,5 +35,9 @@ fn main() {
         us(tm.neighbor_s),
         us(tm.contacts_s),
         us(tm.other_s),
+    );
+    println!(
+        "last step: {} listed pairs, {} pair contacts, {} wall contacts of {} wall queries, {} list builds",
+        st.listed_pairs, st.pair_contacts, st.wall_contacts, st.wall_candidates, st.list_builds
     );
 }

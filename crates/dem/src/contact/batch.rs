@@ -85,6 +85,9 @@ pub(crate) struct PairBatch {
     pub ti: Lane3,
     /// Torque on the second sphere's body about its centre of mass (N·m).
     pub tj: Lane3,
+    /// The rolling-resistance part of `tj` (N·m): written by the rolling models that have one
+    /// (constant torque, `epsd`) and read by the wall contacts, whose wall takes it alone.
+    roll_j: Lane3,
 }
 
 impl Default for PairBatch {
@@ -123,6 +126,7 @@ impl Default for PairBatch {
             f: z3,
             ti: z3,
             tj: z3,
+            roll_j: z3,
         }
     }
 }
@@ -201,6 +205,58 @@ impl PairBatch {
         self.len = l + 1;
     }
 
+    /// Adds a sphere–wall contact whose geometry is already known, for [`PairBatch::evaluate_given`]:
+    /// unit normal `n` from the wall towards the sphere, overlap `delta` (m), the sphere's radius and
+    /// body mass as R* (m) and m* (kg), the contact point's velocity relative to the wall's `v_rel`
+    /// (m/s), the sphere body's angular velocity `w` and the wall's `w_wall` (rad/s), the lever arm
+    /// `arm` from the body's centre of mass to the contact point (m), the tangential history `xi` (m)
+    /// and the material constants. The wall is the second side: its lever arm is zero.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    pub fn push_given(
+        &mut self,
+        row: u32,
+        slot: u32,
+        n: &Vec3,
+        delta: Real,
+        r: Real,
+        m: Real,
+        v_rel: &Vec3,
+        w: &Vec3,
+        w_wall: &Vec3,
+        arm: &Vec3,
+        xi: &Vec3,
+        k: &PairConstants,
+    ) {
+        let l = self.len;
+        self.row[l] = row;
+        self.slot[l] = slot;
+        set3(&mut self.n, l, n);
+        self.delta[l] = delta;
+        self.r_eff[l] = r;
+        self.m_eff[l] = m;
+        set3(&mut self.v_rel, l, v_rel);
+        set3(&mut self.wi, l, w);
+        set3(&mut self.wj, l, w_wall);
+        set3(&mut self.arm_i, l, arm);
+        set3(&mut self.arm_j, l, &Vec3::zeros());
+        set3(&mut self.xi, l, xi);
+        self.e_star[l] = k.e_star;
+        self.g_star[l] = k.g_star;
+        self.damping[l] = k.damping;
+        self.tdr[l] = k.tangential_damping_ratio;
+        self.mu_s[l] = k.mu_s;
+        self.mu_r[l] = k.mu_r;
+        self.len = l + 1;
+    }
+
+    /// The rolling-resistance torque on the second side of contact `l` (N·m): zero unless the
+    /// rolling model has one.
+    #[inline]
+    pub fn roll_j(&self, l: usize, opts: &ContactOptions) -> Vec3 {
+        if matches!(opts.rolling, RollingModel::None) { Vec3::zeros() } else { get3(&self.roll_j, l) }
+    }
+
     /// The advanced tangential history of contact `l` (m).
     #[inline]
     pub fn xi(&self, l: usize) -> Vec3 {
@@ -212,9 +268,24 @@ impl PairBatch {
     /// history array indexed by [`PairBatch::slot`]; only the `epsd` rolling model reads or writes it
     /// here (the others keep ξ in the batch, see [`PairBatch::xi`]).
     pub fn evaluate(&mut self, opts: &ContactOptions, dt: Real, hist: &mut [ContactHistory]) {
+        self.evaluate_passes(opts, dt, hist, true);
+    }
+
+    /// [`PairBatch::evaluate`] for contacts added by [`PairBatch::push_given`]: the law alone, on the
+    /// given normal, overlap, R*, m*, relative velocity and lever arms. [`hertz_mindlin`] with those
+    /// inputs (the arm's length as `arm_i`, zero as `arm_j`) gives the same bits.
+    pub fn evaluate_given(&mut self, opts: &ContactOptions, dt: Real, hist: &mut [ContactHistory]) {
+        self.evaluate_passes(opts, dt, hist, false);
+    }
+
+    fn evaluate_passes(&mut self, opts: &ContactOptions, dt: Real, hist: &mut [ContactHistory], geometry: bool) {
         let type_a = matches!(opts.rolling, RollingModel::ConstantTorque);
-        let passes =
-            Passes { law: !matches!(opts.rolling, RollingModel::Epsd { .. }), clamp: opts.clamp_normal_force, type_a };
+        let passes = Passes {
+            geometry,
+            law: !matches!(opts.rolling, RollingModel::Epsd { .. }),
+            clamp: opts.clamp_normal_force,
+            type_a,
+        };
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx2") {
@@ -278,8 +349,13 @@ impl PairBatch {
 
     /// [`hertz_mindlin`] without the `epsd` rolling model, lane by lane, branches as selects; then the
     /// torques about both bodies' centres of mass.
+    ///
+    /// The two options are constants of the compiled copy: as run-time flags the compiler kept the
+    /// rolling block in the lane loop under a mask (three square roots and two divisions per lane,
+    /// and masked loads and stores) even where no contact has rolling friction.
     #[inline(always)]
-    fn law(&mut self, clamp: bool, type_a: bool, dt: Real) {
+    fn law<const CLAMP: bool, const TYPE_A: bool>(&mut self, dt: Real) {
+        let (clamp, type_a) = (CLAMP, TYPE_A);
         for l in 0..BATCH {
             let (nx, ny, nz) = (self.n[0][l], self.n[1][l], self.n[2][l]);
             let (vx, vy, vz) = (self.v_rel[0][l], self.v_rel[1][l], self.v_rel[2][l]);
@@ -358,6 +434,9 @@ impl PairBatch {
                 if mu_r > 0.0 && wj > 0.0 {
                     (rjx, rjy, rjz) = (wjx * sj, wjy * sj, wjz * sj);
                 }
+                self.roll_j[0][l] = rjx;
+                self.roll_j[1][l] = rjy;
+                self.roll_j[2][l] = rjz;
             }
             self.f[0][l] = fx;
             self.f[1][l] = fy;
@@ -395,6 +474,7 @@ impl PairBatch {
                 v_rel: get3(&self.v_rel, l),
                 omega_i: get3(&self.wi, l),
                 omega_j: get3(&self.wj, l),
+                // The epsd model reads no lever arm.
                 arm_i: 0.0,
                 arm_j: 0.0,
             };
@@ -404,6 +484,7 @@ impl PairBatch {
             set3(&mut self.f, l, &res.force);
             set3(&mut self.ti, l, &(arm_i.cross(&res.force) + res.roll_torque_i));
             set3(&mut self.tj, l, &(arm_j.cross(&(-res.force)) + res.roll_torque_j));
+            set3(&mut self.roll_j, l, &res.roll_torque_j);
         }
     }
 }
@@ -411,6 +492,8 @@ impl PairBatch {
 /// What the lane passes compute.
 #[derive(Clone, Copy, Debug)]
 struct Passes {
+    /// Derive the geometry from the centres (else it was given, see [`PairBatch::push_given`]).
+    geometry: bool,
     /// Run the batched law (else only the geometry; the `epsd` law then runs per contact).
     law: bool,
     /// Clamp the normal force at zero.
@@ -422,9 +505,16 @@ struct Passes {
 /// The lane passes for the baseline instruction set.
 #[inline(always)]
 fn run(b: &mut PairBatch, passes: Passes, dt: Real) {
-    b.geometry();
+    if passes.geometry {
+        b.geometry();
+    }
     if passes.law {
-        b.law(passes.clamp, passes.type_a, dt);
+        match (passes.clamp, passes.type_a) {
+            (false, false) => b.law::<false, false>(dt),
+            (false, true) => b.law::<false, true>(dt),
+            (true, false) => b.law::<true, false>(dt),
+            (true, true) => b.law::<true, true>(dt),
+        }
     }
 }
 
@@ -541,6 +631,79 @@ mod tests {
                     assert_eq!(bits(&get3(&batch.f, l)), bits(f), "force, lane {l}, {opts:?}");
                     assert_eq!(bits(&get3(&batch.ti, l)), bits(ti), "torque i, lane {l}, {opts:?}");
                     assert_eq!(bits(&get3(&batch.tj, l)), bits(tj), "torque j, lane {l}, {opts:?}");
+                    assert_eq!(bits(&batch.xi(l)), bits(&h.xi), "history, lane {l}, {opts:?}");
+                    if matches!(rolling, RollingModel::Epsd { .. }) {
+                        assert_eq!(bits(&hist[l].roll), bits(&h.roll), "rolling history, lane {l}");
+                    }
+                }
+            }
+        }
+    }
+
+    /// Contacts with their geometry given (the walls' way in) give the scalar law's bits too: force,
+    /// torque on the sphere's body, the wall's rolling torque and both histories.
+    #[test]
+    fn given_geometry_is_bitwise_the_scalar_law() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let m1 = Material::from_youngs(3.0e7, 0.344, 1000.0);
+        let steel = Material::from_youngs(2.0e11, 0.3, 7800.0);
+        let rollings = [RollingModel::None, RollingModel::ConstantTorque, RollingModel::Epsd { damping_ratio: 0.3 }];
+        for rolling in rollings {
+            for clamp in [false, true] {
+                let opts = ContactOptions { rolling, clamp_normal_force: clamp };
+                let mut batch = PairBatch::default();
+                let mut hist = vec![ContactHistory::default(); BATCH];
+                let mut expect = Vec::new();
+                let mut sliding = 0;
+                for l in 0..BATCH - 5 {
+                    let mu_r = if l % 3 == 0 { 0.0 } else { rng.random_range(0.0..0.1) };
+                    let k = PairConstants::new(
+                        &m1,
+                        &steel,
+                        &PairParams {
+                            restitution: rng.random_range(0.05..0.95),
+                            static_friction: rng.random_range(0.0..0.8),
+                            rolling_friction: mu_r,
+                        },
+                    );
+                    let (r, m) = (rng.random_range(0.01..0.015), rng.random_range(0.005..0.02));
+                    let n = v(&mut rng, 1.0).normalize();
+                    let delta = r * rng.random_range(1e-4..0.03);
+                    let v_rel = v(&mut rng, if l % 2 == 0 { 2.0 } else { 0.01 });
+                    let w = if l % 5 == 0 { Vec3::zeros() } else { v(&mut rng, 50.0) };
+                    let w_wall = if l % 2 == 0 { Vec3::zeros() } else { v(&mut rng, 5.0) };
+                    let arm = v(&mut rng, 0.02);
+                    let h0 = ContactHistory {
+                        xi: if l % 4 == 0 { Vec3::zeros() } else { v(&mut rng, 1e-6) },
+                        roll: v(&mut rng, 1e-5),
+                    };
+                    hist[l] = h0;
+                    batch.push_given(l as u32, l as u32, &n, delta, r, m, &v_rel, &w, &w_wall, &arm, &h0.xi, &k);
+                    // The scalar reference: the world's former per-wall-contact code.
+                    let type_a = matches!(rolling, RollingModel::ConstantTorque);
+                    let input = ContactInput {
+                        normal: n,
+                        overlap: delta,
+                        r_eff: r,
+                        m_eff: m,
+                        v_rel,
+                        omega_i: w,
+                        omega_j: w_wall,
+                        arm_i: if type_a && k.mu_r > 0.0 { arm.norm() } else { 0.0 },
+                        arm_j: 0.0,
+                    };
+                    let mut h = h0;
+                    let res = hertz_mindlin(&input, &k, &opts, &mut h, 1e-5);
+                    sliding += res.sliding as usize;
+                    expect.push((res.force, arm.cross(&res.force) + res.roll_torque_i, res.roll_torque_j, h));
+                }
+                assert!(sliding > 2 && sliding < expect.len() - 2, "{sliding} of {} slide", expect.len());
+                batch.evaluate_given(&opts, 1e-5, &mut hist);
+                for (l, (f, ti, roll_j, h)) in expect.iter().enumerate() {
+                    let bits = |a: &Vec3| a.map(Real::to_bits);
+                    assert_eq!(bits(&get3(&batch.f, l)), bits(f), "force, lane {l}, {opts:?}");
+                    assert_eq!(bits(&get3(&batch.ti, l)), bits(ti), "torque, lane {l}, {opts:?}");
+                    assert_eq!(bits(&batch.roll_j(l, &opts)), bits(roll_j), "wall torque, lane {l}, {opts:?}");
                     assert_eq!(bits(&batch.xi(l)), bits(&h.xi), "history, lane {l}, {opts:?}");
                     if matches!(rolling, RollingModel::Epsd { .. }) {
                         assert_eq!(bits(&hist[l].roll), bits(&h.roll), "rolling history, lane {l}");

@@ -14,12 +14,12 @@ use super::observer::{ContactKind, ContactReport, Observer, StepView};
 use super::par::{TransposedWriter, chunks, shared_chunks, split_at_bounds};
 use super::team::{Team, map_parts, map_parts_timed};
 use crate::boundary::{KinematicBody, KinematicId, Pose, Prepared, Wall, WallId};
-use crate::contact::batch::{PairBatch, PairSide};
-use crate::contact::{ContactHistory, ContactInput, hertz_mindlin};
+use crate::contact::ContactHistory;
+use crate::contact::batch::{BATCH as LANES, PairBatch, PairSide};
 use crate::dynamics::{ClumpTemplate, Integrator, Rotation4, omega_from_angular_momentum};
 use crate::factory::ParticleFactory;
 use crate::geometry::neighbor::{CellGrid, NeighborList};
-use crate::material::{ContactOptions, MaterialId, MaterialTable, RollingModel};
+use crate::material::{ContactOptions, MaterialId, MaterialTable};
 use crate::math::{Aabb, Quat, Real, Vec3};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -1100,7 +1100,6 @@ impl DemWorld {
         let old_store = &self.wall_contacts;
         let cand_start = &self.wall_cand_start;
         let cand = &self.wall_cand;
-        let type_a = matches!(opts.rolling, RollingModel::ConstantTorque);
         type Part<'p> = (
             (((std::ops::Range<usize>, PairSink<'p>), &'p mut [ContactHistory]), &'p mut [(Vec3, Vec3)]),
             &'p mut [u32],
@@ -1172,8 +1171,8 @@ impl DemWorld {
                 }
             }
             flush(&mut batch, &mut out, hist, acc);
-            BATCH.set(Some(batch));
-            // Walls, sphere by sphere.
+            // Walls, sphere by sphere: each contact found, its history carried, then its law run in
+            // the same batches (the geometry given), and forces summed per sphere in the order found.
             let mut start = Vec::with_capacity(range.len() + 1);
             start.push(0u32);
             // Sized from last step's count in this range: no regrowth in the common case.
@@ -1182,19 +1181,44 @@ impl DemWorld {
             let mut hits = Vec::new();
             let mut scratch = Vec::new();
             let mut mesh_out = Vec::new();
+            // The histories of the batch's wall contacts, by lane (the `epsd` law reads and writes
+            // them there).
+            let mut whist = [ContactHistory::default(); LANES];
+            let wall_flush = |batch: &mut PairBatch,
+                              whist: &mut [ContactHistory; LANES],
+                              wc: &mut [WallContact],
+                              acc: &mut [(Vec3, Vec3)]| {
+                batch.evaluate_given(&opts, dt, whist);
+                for l in 0..batch.len() {
+                    let (row, slot) = (batch.row[l] as usize, batch.slot[l] as usize);
+                    let f = Vec3::new(batch.f[0][l], batch.f[1][l], batch.f[2][l]);
+                    let a = &mut acc[row];
+                    a.0 += f;
+                    a.1 += Vec3::new(batch.ti[0][l], batch.ti[1][l], batch.ti[2][l]);
+                    let c = &mut wc[slot];
+                    c.force = f;
+                    c.wall_torque = batch.roll_j(l, &opts);
+                    c.hist.xi = batch.xi(l);
+                    c.hist.roll = whist[l].roll;
+                }
+                batch.clear();
+            };
             for i in range.clone() {
+                let cands = &cand[cand_start[i] as usize..cand_start[i + 1] as usize];
+                if cands.is_empty() {
+                    start.push(wc.len() as u32);
+                    continue;
+                }
                 let s = &kin[i];
+                let row = i - range.start;
                 let before = wc.len();
                 let old = old_store.of_sphere(i);
                 let mut used = [false; 16];
-                for &wi in &cand[cand_start[i] as usize..cand_start[i + 1] as usize] {
+                for &wi in cands {
                     let wi = wi as usize;
                     let wall = &walls[wi];
                     hits.clear();
                     prepared[wi].sphere_contacts(&s.x, s.r, &mut scratch, &mut mesh_out, &mut hits);
-                    if hits.is_empty() {
-                        continue;
-                    }
                     for hit in &hits {
                         // Carry the history of the old contact with this wall whose normal is closest.
                         let mut best: Option<usize> = None;
@@ -1208,7 +1232,7 @@ impl DemWorld {
                                 }
                             }
                         }
-                        let mut hist = match best {
+                        let hist = match best {
                             Some(k) => {
                                 if k < used.len() {
                                     used[k] = true;
@@ -1222,39 +1246,42 @@ impl DemWorld {
                         let vi = s.v + s.w.cross(&c_off);
                         let vw = kb.point_velocity(&hit.point);
                         let arm = s.arm + c_off;
-                        let kc = mats.constants(s.mat, wall.material);
-                        let input = ContactInput {
-                            normal: hit.normal,
-                            overlap: hit.overlap,
-                            r_eff: s.r,
-                            m_eff: s.m,
-                            v_rel: vi - vw,
-                            omega_i: s.w,
-                            omega_j: kb.omega,
-                            arm_i: if type_a && kc.mu_r > 0.0 { arm.norm() } else { 0.0 },
-                            arm_j: 0.0,
-                        };
-                        let res = hertz_mindlin(&input, kc, &opts, &mut hist, dt);
-                        let torque = arm.cross(&res.force) + res.roll_torque_i;
-                        let a = &mut acc[i - range.start];
-                        a.0 += res.force;
-                        a.1 += torque;
+                        let l = batch.len();
+                        whist[l] = hist;
+                        batch.push_given(
+                            row as u32,
+                            wc.len() as u32,
+                            &hit.normal,
+                            hit.overlap,
+                            s.r,
+                            s.m,
+                            &(vi - vw),
+                            &s.w,
+                            &kb.omega,
+                            &arm,
+                            &hist.xi,
+                            mats.constants(s.mat, wall.material),
+                        );
                         wc.push(WallContact {
                             sphere: i as u32,
                             wall: wi as u32,
                             point: hit.point,
                             normal: hit.normal,
                             overlap: hit.overlap,
-                            force: res.force,
-
-                            wall_torque: res.roll_torque_j,
+                            force: Vec3::zeros(),
+                            wall_torque: Vec3::zeros(),
                             hist,
                         });
+                        if batch.is_full() {
+                            wall_flush(&mut batch, &mut whist, &mut wc, acc);
+                        }
                     }
                 }
                 start.push(wc.len() as u32);
-                cost[i - range.start] += 3 * (wc.len() - before) as u32;
+                cost[row] += 3 * (wc.len() - before) as u32;
             }
+            wall_flush(&mut batch, &mut whist, &mut wc, acc);
+            BATCH.set(Some(batch));
             // The part's work in the units its split balances, summed here in parallel.
             let work: u64 = cost.iter().map(|&c| u64::from(c)).sum();
             (pair_contacts, work as Real, WallPart { first: range.start, start, contacts: wc })
