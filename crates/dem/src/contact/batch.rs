@@ -65,8 +65,13 @@ pub(crate) struct PairBatch {
     vj: Lane3,
     wj: Lane3,
     arm_j: Lane3,
-    /// Tangential history ξ (m): in before [`PairBatch::evaluate`], advanced after it.
+    /// Tangential history ξ (m) before the step.
     xi: Lane3,
+    /// Tangential history ξ (m) after the step (see [`PairBatch::xi`]).
+    xi_out: Lane3,
+    /// Whether the lane loop left the contact to [`PairBatch::rare_lanes`]: its history had to be
+    /// rescaled, or it slid, or spring and damping together went over the Coulomb cap.
+    rare: [bool; BATCH],
     e_star: Lane,
     g_star: Lane,
     damping: Lane,
@@ -112,6 +117,8 @@ impl Default for PairBatch {
             wj: z3,
             arm_j: z3,
             xi: z3,
+            xi_out: z3,
+            rare: [false; BATCH],
             e_star: z,
             g_star: z,
             damping: z,
@@ -260,7 +267,7 @@ impl PairBatch {
     /// The advanced tangential history of contact `l` (m).
     #[inline]
     pub fn xi(&self, l: usize) -> Vec3 {
-        get3(&self.xi, l)
+        get3(&self.xi_out, l)
     }
 
     /// Evaluates every contact of the batch over the time step `dt` (s): fills [`PairBatch::f`],
@@ -300,7 +307,9 @@ impl PairBatch {
         }
         #[cfg(not(target_arch = "x86_64"))]
         run(self, passes, dt);
-        if !passes.law {
+        if passes.law {
+            self.rare_lanes(opts, dt);
+        } else {
             self.scalar_law(opts, dt, hist);
         }
     }
@@ -348,7 +357,11 @@ impl PairBatch {
     }
 
     /// [`hertz_mindlin`] without the `epsd` rolling model, lane by lane, branches as selects; then the
-    /// torques about both bodies' centres of mass.
+    /// torques about both bodies' centres of mass. The common case only: a contact whose history
+    /// must be rescaled onto the tangent plane (1.5 % of the contacts of `box600`), or that slides or
+    /// goes over the Coulomb cap (6.7 %), is marked `rare` and evaluated again by
+    /// [`PairBatch::rare_lanes`]. So the lane loop carries neither of those two chains of a square
+    /// root and a division, which bound its speed when every lane took them.
     ///
     /// The two options are constants of the compiled copy: as run-time flags the compiler kept the
     /// rolling block in the lane loop under a mask (three square roots and two divisions per lane,
@@ -377,11 +390,8 @@ impl PairBatch {
             let len0_sq = hx * hx + hy * hy + hz * hz;
             let len1_sq = px * px + py * py + pz * pz;
             let keep = hn * hn <= 1e-8 * len0_sq || len1_sq <= 0.0;
-            let rescale = if keep { 1.0 } else { (len0_sq / len1_sq).sqrt() };
-            let (mut xx, mut xy, mut xz) = (px * rescale, py * rescale, pz * rescale);
-            xx += vtx * dt;
-            xy += vty * dt;
-            xz += vtz * dt;
+            // Where `keep`, the rescale is 1, and p · 1 = p.
+            let (xx, xy, xz) = (px + vtx * dt, py + vty * dt, pz + vtz * dt);
             let s_t = 8.0 * self.g_star[l] * sqrt_rd;
             let (sx, sy, sz) = (xx * -s_t, xy * -s_t, xz * -s_t);
             let f_limit = self.mu_s[l] * fn_total.abs();
@@ -392,23 +402,12 @@ impl PairBatch {
             let (gx, gy, gz) = (sx - vtx * gamma_t, sy - vty * gamma_t, sz - vtz * gamma_t);
             let f_sq = gx * gx + gy * gy + gz * gz;
             let over = f_sq > lim_sq;
-            // Sliding on the spring alone, or spring + damping over the cap: one root serves both.
-            let ratio = f_limit / (if slide { spring_sq } else { f_sq }).sqrt();
-            let (ftx, fty, ftz) = if slide {
-                (sx * ratio, sy * ratio, sz * ratio)
-            } else if over {
-                (gx * ratio, gy * ratio, gz * ratio)
-            } else {
-                (gx, gy, gz)
-            };
-            if slide {
-                xx *= ratio;
-                xy *= ratio;
-                xz *= ratio;
-            }
-            self.xi[0][l] = xx;
-            self.xi[1][l] = xy;
-            self.xi[2][l] = xz;
+            self.rare[l] = !keep | slide | over;
+            // Neither sliding nor over the cap: the force is spring + damping, ξ as integrated.
+            let (ftx, fty, ftz) = (gx, gy, gz);
+            self.xi_out[0][l] = xx;
+            self.xi_out[1][l] = xy;
+            self.xi_out[2][l] = xz;
             let fx = nx * fn_total + ftx;
             let fy = ny * fn_total + fty;
             let fz = nz * fn_total + ftz;
@@ -453,19 +452,58 @@ impl PairBatch {
         }
     }
 
+    /// The contacts the lane loop marked `rare`, by the scalar [`hertz_mindlin`] (the same bits as the
+    /// lane loop's full law would give: test `batch_is_bitwise_the_scalar_law`).
+    fn rare_lanes(&mut self, opts: &ContactOptions, dt: Real) {
+        let type_a = matches!(opts.rolling, RollingModel::ConstantTorque);
+        for l in 0..self.len {
+            if !self.rare[l] {
+                continue;
+            }
+            let k = self.constants(l);
+            let arm_i = get3(&self.arm_i, l);
+            let arm_j = get3(&self.arm_j, l);
+            let (ai, aj) = if type_a && k.mu_r > 0.0 { (arm_i.norm(), arm_j.norm()) } else { (0.0, 0.0) };
+            let input = ContactInput {
+                normal: get3(&self.n, l),
+                overlap: self.delta[l],
+                r_eff: self.r_eff[l],
+                m_eff: self.m_eff[l],
+                v_rel: get3(&self.v_rel, l),
+                omega_i: get3(&self.wi, l),
+                omega_j: get3(&self.wj, l),
+                arm_i: ai,
+                arm_j: aj,
+            };
+            let mut h = ContactHistory { xi: get3(&self.xi, l), roll: Vec3::zeros() };
+            let res = hertz_mindlin(&input, &k, opts, &mut h, dt);
+            set3(&mut self.xi_out, l, &h.xi);
+            set3(&mut self.f, l, &res.force);
+            set3(&mut self.ti, l, &(arm_i.cross(&res.force) + res.roll_torque_i));
+            set3(&mut self.tj, l, &(arm_j.cross(&(-res.force)) + res.roll_torque_j));
+            set3(&mut self.roll_j, l, &res.roll_torque_j);
+        }
+    }
+
+    /// The material constants of contact `l`.
+    #[inline(always)]
+    fn constants(&self, l: usize) -> PairConstants {
+        PairConstants {
+            e_star: self.e_star[l],
+            g_star: self.g_star[l],
+            damping: self.damping[l],
+            tangential_damping_ratio: self.tdr[l],
+            mu_s: self.mu_s[l],
+            mu_r: self.mu_r[l],
+        }
+    }
+
     /// The scalar law per contact after the batched geometry (the `epsd` rolling model).
     fn scalar_law(&mut self, opts: &ContactOptions, dt: Real, hist: &mut [ContactHistory]) {
         for l in 0..self.len {
             let arm_i = get3(&self.arm_i, l);
             let arm_j = get3(&self.arm_j, l);
-            let k = PairConstants {
-                e_star: self.e_star[l],
-                g_star: self.g_star[l],
-                damping: self.damping[l],
-                tangential_damping_ratio: self.tdr[l],
-                mu_s: self.mu_s[l],
-                mu_r: self.mu_r[l],
-            };
+            let k = self.constants(l);
             let input = ContactInput {
                 normal: get3(&self.n, l),
                 overlap: self.delta[l],
@@ -480,7 +518,7 @@ impl PairBatch {
             };
             let h = &mut hist[self.slot[l] as usize];
             let res = hertz_mindlin(&input, &k, opts, h, dt);
-            set3(&mut self.xi, l, &h.xi);
+            set3(&mut self.xi_out, l, &h.xi);
             set3(&mut self.f, l, &res.force);
             set3(&mut self.ti, l, &(arm_i.cross(&res.force) + res.roll_torque_i));
             set3(&mut self.tj, l, &(arm_j.cross(&(-res.force)) + res.roll_torque_j));
@@ -575,11 +613,24 @@ mod tests {
                     } else {
                         (v(&mut rng, 50.0), v(&mut rng, 50.0))
                     };
-                    let (armi, armj) = (v(&mut rng, 0.02), v(&mut rng, 0.02));
-                    let h0 = ContactHistory {
-                        xi: if l % 4 == 0 { Vec3::zeros() } else { v(&mut rng, 1e-4) },
-                        roll: v(&mut rng, 1e-5),
+                    // Slow sticking contacts, with their history in the tangent plane (below).
+                    let (vj, wi, wj) = if l % 4 == 1 {
+                        (vi + v(&mut rng, 0.01), wi * 1e-3, wj * 1e-3)
+                    } else {
+                        (vj, wi, wj)
                     };
+                    let (armi, armj) = (v(&mut rng, 0.02), v(&mut rng, 0.02));
+                    // Some histories lie in the tangent plane already (no rescale: the lane loop's
+                    // own case), some do not (rescaled: a rare lane).
+                    let xi = match l % 4 {
+                        0 => Vec3::zeros(),
+                        1 => {
+                            let x = v(&mut rng, 1e-5);
+                            x - dir * dir.dot(&x)
+                        }
+                        _ => v(&mut rng, 1e-4),
+                    };
+                    let h0 = ContactHistory { xi, roll: v(&mut rng, 1e-5) };
                     hist[l] = h0;
                     batch.push(
                         l as u32,
@@ -626,6 +677,13 @@ mod tests {
                 // Both branches of the Coulomb cap are exercised.
                 assert!(sliding > 2 && sliding < expect.len() - 2, "{sliding} of {} slide", expect.len());
                 batch.evaluate(&opts, 1e-5, &mut hist);
+                if !matches!(rolling, RollingModel::Epsd { .. }) {
+                    // Both the lane loop's common case and its rare lanes are exercised, with a
+                    // history.
+                    let common = (0..expect.len()).filter(|&l| !batch.rare[l] && hist[l].xi != Vec3::zeros()).count();
+                    let rare = (0..expect.len()).filter(|&l| batch.rare[l]).count();
+                    assert!(common > 2 && rare > 2, "{common} common, {rare} rare lanes");
+                }
                 for (l, (f, ti, tj, h)) in expect.iter().enumerate() {
                     let bits = |a: &Vec3| a.map(Real::to_bits);
                     assert_eq!(bits(&get3(&batch.f, l)), bits(f), "force, lane {l}, {opts:?}");
@@ -673,10 +731,15 @@ mod tests {
                     let w = if l % 5 == 0 { Vec3::zeros() } else { v(&mut rng, 50.0) };
                     let w_wall = if l % 2 == 0 { Vec3::zeros() } else { v(&mut rng, 5.0) };
                     let arm = v(&mut rng, 0.02);
-                    let h0 = ContactHistory {
-                        xi: if l % 4 == 0 { Vec3::zeros() } else { v(&mut rng, 1e-6) },
-                        roll: v(&mut rng, 1e-5),
+                    let xi = match l % 4 {
+                        0 => Vec3::zeros(),
+                        1 => {
+                            let x = v(&mut rng, 1e-6);
+                            x - n * n.dot(&x)
+                        }
+                        _ => v(&mut rng, 1e-6),
                     };
+                    let h0 = ContactHistory { xi, roll: v(&mut rng, 1e-5) };
                     hist[l] = h0;
                     batch.push_given(l as u32, l as u32, &n, delta, r, m, &v_rel, &w, &w_wall, &arm, &h0.xi, &k);
                     // The scalar reference: the world's former per-wall-contact code.
@@ -699,6 +762,11 @@ mod tests {
                 }
                 assert!(sliding > 2 && sliding < expect.len() - 2, "{sliding} of {} slide", expect.len());
                 batch.evaluate_given(&opts, 1e-5, &mut hist);
+                if !matches!(rolling, RollingModel::Epsd { .. }) {
+                    let common = (0..expect.len()).filter(|&l| !batch.rare[l] && hist[l].xi != Vec3::zeros()).count();
+                    let rare = (0..expect.len()).filter(|&l| batch.rare[l]).count();
+                    assert!(common > 2 && rare > 2, "{common} common, {rare} rare lanes");
+                }
                 for (l, (f, ti, roll_j, h)) in expect.iter().enumerate() {
                     let bits = |a: &Vec3| a.map(Real::to_bits);
                     assert_eq!(bits(&get3(&batch.f, l)), bits(f), "force, lane {l}, {opts:?}");
