@@ -192,6 +192,14 @@ impl Wall {
     }
 }
 
+/// The contact of a sphere (world centre `c`, radius `r`, m) with the plane through `point` with unit
+/// `normal` (both sides of it), if they touch.
+#[inline(always)]
+pub(crate) fn plane_contact(point: &Vec3, normal: &Vec3, c: &Vec3, r: Real) -> Option<WallHit> {
+    let d = (c - point).dot(normal);
+    (d < r && d > -r).then(|| WallHit { point: c - normal * d, normal: *normal, overlap: r - d })
+}
+
 impl Prepared<'_> {
     /// Contacts of a sphere (world centre `c`, radius `r`, m), appended to `out`.
     #[inline]
@@ -204,12 +212,7 @@ impl Prepared<'_> {
         out: &mut Vec<WallHit>,
     ) {
         match self {
-            Prepared::Plane { point, normal } => {
-                let d = (c - point).dot(normal);
-                if d < r && d > -r {
-                    out.push(WallHit { point: c - normal * d, normal: *normal, overlap: r - d });
-                }
-            }
+            Prepared::Plane { point, normal } => out.extend(plane_contact(point, normal, c, r)),
             Prepared::Cylinder { point, axis, radius, inside, extent } => {
                 let rel = c - point;
                 let h = rel.dot(axis);

@@ -13,7 +13,7 @@
 use super::observer::{ContactKind, ContactReport, Observer, StepView};
 use super::par::{TransposedWriter, chunks, shared_chunks, split_at_bounds};
 use super::team::{Team, map_parts, map_parts_timed};
-use crate::boundary::{KinematicBody, KinematicId, Pose, Prepared, Wall, WallId};
+use crate::boundary::{KinematicBody, KinematicId, Pose, Prepared, Wall, WallHit, WallId, plane_contact};
 use crate::contact::ContactHistory;
 use crate::contact::batch::{BATCH as LANES, PairBatch, PairSide};
 use crate::dynamics::{ClumpTemplate, Integrator, Rotation4, omega_from_angular_momentum};
@@ -424,9 +424,17 @@ impl WallStore {
         &[]
     }
 
-    /// Number of contacts of the spheres in `range`.
+    /// Number of contacts of the spheres in `range`: from each part's offsets at the ends of its
+    /// overlap with `range`, not sphere by sphere.
     fn count_in(&self, range: std::ops::Range<usize>) -> usize {
-        range.map(|i| self.of_sphere(i).len()).sum()
+        self.parts
+            .iter()
+            .map(|p| {
+                let end = p.first + p.start.len().saturating_sub(1);
+                let (lo, hi) = (range.start.max(p.first), range.end.min(end));
+                if lo < hi { (p.start[hi - p.first] - p.start[lo - p.first]) as usize } else { 0 }
+            })
+            .sum()
     }
 
     /// All contacts in sphere order.
@@ -1214,13 +1222,12 @@ impl DemWorld {
                 let before = wc.len();
                 let old = old_store.of_sphere(i);
                 let mut used = [false; 16];
-                for &wi in cands {
-                    let wi = wi as usize;
-                    let wall = &walls[wi];
-                    hits.clear();
-                    prepared[wi].sphere_contacts(&s.x, s.r, &mut scratch, &mut mesh_out, &mut hits);
-                    for hit in &hits {
-                        // Carry the history of the old contact with this wall whose normal is closest.
+                // One contact found: its history carried from the old contact with this wall whose
+                // normal is closest, and its law queued.
+                macro_rules! wall_contact {
+                    ($wi:expr, $hit:expr) => {{
+                        let (wi, hit): (usize, &WallHit) = ($wi, $hit);
+                        let wall = &walls[wi];
                         let mut best: Option<usize> = None;
                         let mut best_dot = 0.5;
                         for (k, oc) in old.iter().enumerate() {
@@ -1275,6 +1282,21 @@ impl DemWorld {
                         if batch.is_full() {
                             wall_flush(&mut batch, &mut whist, &mut wc, acc);
                         }
+                    }};
+                }
+                for &wi in cands {
+                    let wi = wi as usize;
+                    // A plane's one contact stays in registers; other shapes list theirs.
+                    if let Prepared::Plane { point, normal } = &prepared[wi] {
+                        if let Some(hit) = plane_contact(point, normal, &s.x, s.r) {
+                            wall_contact!(wi, &hit);
+                        }
+                        continue;
+                    }
+                    hits.clear();
+                    prepared[wi].sphere_contacts(&s.x, s.r, &mut scratch, &mut mesh_out, &mut hits);
+                    for hit in &hits {
+                        wall_contact!(wi, hit);
                     }
                 }
                 start.push(wc.len() as u32);
