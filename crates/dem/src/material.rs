@@ -224,6 +224,14 @@ impl MaterialTable {
         &self.constants[a as usize * self.materials.len() + b as usize]
     }
 
+    /// [`MaterialTable::constants`] with the pair's index in the table (equal indices, equal
+    /// constants).
+    #[inline]
+    pub(crate) fn constants_keyed(&self, a: MaterialId, b: MaterialId) -> (u32, &PairConstants) {
+        let k = a as usize * self.materials.len() + b as usize;
+        (k as u32, &self.constants[k])
+    }
+
     /// Pairs (a ≤ b) among `used` whose parameters were never set.
     pub fn missing_pairs(&self, used: &[MaterialId]) -> Vec<(MaterialId, MaterialId)> {
         let mut out = Vec::new();

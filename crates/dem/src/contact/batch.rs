@@ -53,8 +53,6 @@ pub(crate) struct PairBatch {
     /// The caller's pair slot of each contact.
     pub slot: [u32; BATCH],
     d: Lane3,
-    dist2: Lane,
-    rs: Lane,
     ri: Lane,
     rj: Lane,
     mi: Lane,
@@ -78,6 +76,14 @@ pub(crate) struct PairBatch {
     tdr: Lane,
     mu_s: Lane,
     mu_r: Lane,
+    /// The table index of lane 0's material constants, and those constants: while every contact
+    /// pushed has the same index, the six constant lanes are filled at once before the law instead
+    /// of one store each per push.
+    key0: u32,
+    k0: PairConstants,
+    /// Whether the batch holds contacts of more than one material pair (constant lanes written
+    /// per push).
+    mixed: bool,
     // Geometry (evaluate's first pass).
     n: Lane3,
     delta: Lane,
@@ -104,8 +110,6 @@ impl Default for PairBatch {
             row: [0; BATCH],
             slot: [0; BATCH],
             d: z3,
-            dist2: z,
-            rs: z,
             ri: z,
             rj: z,
             mi: z,
@@ -125,6 +129,16 @@ impl Default for PairBatch {
             tdr: z,
             mu_s: z,
             mu_r: z,
+            key0: 0,
+            k0: PairConstants {
+                e_star: 0.0,
+                g_star: 0.0,
+                damping: 0.0,
+                tangential_damping_ratio: 0.0,
+                mu_s: 0.0,
+                mu_r: 0.0,
+            },
+            mixed: false,
             n: z3,
             delta: z,
             r_eff: z,
@@ -170,8 +184,10 @@ impl PairBatch {
         self.len = 0;
     }
 
-    /// Adds a touching pair: `d` = x_i − x_j (m), `dist2` = |d|² (m²), `rs` = r_i + r_j (m), its
-    /// tangential history `xi` (m) and its material constants.
+    /// Adds a touching pair: `d` = x_i − x_j (m), its tangential history `xi` (m) and its material
+    /// constants `k` with their table index `key` ([`MaterialTable::constants_keyed`]).
+    ///
+    /// [`MaterialTable::constants_keyed`]: crate::material::MaterialTable::constants_keyed
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     pub fn push(
@@ -179,19 +195,16 @@ impl PairBatch {
         row: u32,
         slot: u32,
         d: &Vec3,
-        dist2: Real,
-        rs: Real,
         i: PairSide<'_>,
         j: PairSide<'_>,
         xi: &Vec3,
+        key: u32,
         k: &PairConstants,
     ) {
         let l = self.len;
         self.row[l] = row;
         self.slot[l] = slot;
         set3(&mut self.d, l, d);
-        self.dist2[l] = dist2;
-        self.rs[l] = rs;
         self.ri[l] = i.r;
         self.rj[l] = j.r;
         self.mi[l] = i.m;
@@ -203,13 +216,50 @@ impl PairBatch {
         set3(&mut self.wj, l, j.w);
         set3(&mut self.arm_j, l, j.arm);
         set3(&mut self.xi, l, xi);
+        self.push_constants(l, key, k);
+        self.len = l + 1;
+    }
+
+    /// The material constants of new lane `l`.
+    #[inline(always)]
+    fn push_constants(&mut self, l: usize, key: u32, k: &PairConstants) {
+        if l == 0 {
+            (self.key0, self.k0, self.mixed) = (key, *k, false);
+        } else if !self.mixed && key != self.key0 {
+            self.mixed = true;
+            let k0 = self.k0;
+            for m in 0..l {
+                self.set_constants(m, &k0);
+            }
+        }
+        if self.mixed {
+            self.set_constants(l, k);
+        }
+    }
+
+    #[inline(always)]
+    fn set_constants(&mut self, l: usize, k: &PairConstants) {
         self.e_star[l] = k.e_star;
         self.g_star[l] = k.g_star;
         self.damping[l] = k.damping;
         self.tdr[l] = k.tangential_damping_ratio;
         self.mu_s[l] = k.mu_s;
         self.mu_r[l] = k.mu_r;
-        self.len = l + 1;
+    }
+
+    /// Before the law: the constants of a batch of one material pair into every lane.
+    #[inline(always)]
+    fn fill_constants(&mut self) {
+        if self.mixed {
+            return;
+        }
+        let k = self.k0;
+        self.e_star = [k.e_star; BATCH];
+        self.g_star = [k.g_star; BATCH];
+        self.damping = [k.damping; BATCH];
+        self.tdr = [k.tangential_damping_ratio; BATCH];
+        self.mu_s = [k.mu_s; BATCH];
+        self.mu_r = [k.mu_r; BATCH];
     }
 
     /// Adds a sphere–wall contact whose geometry is already known, for [`PairBatch::evaluate_given`]:
@@ -217,7 +267,8 @@ impl PairBatch {
     /// body mass as R* (m) and m* (kg), the contact point's velocity relative to the wall's `v_rel`
     /// (m/s), the sphere body's angular velocity `w` and the wall's `w_wall` (rad/s), the lever arm
     /// `arm` from the body's centre of mass to the contact point (m), the tangential history `xi` (m)
-    /// and the material constants. The wall is the second side: its lever arm is zero.
+    /// and the material constants `k` with their table index `key`. The wall is the second side: its
+    /// lever arm is zero.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     pub fn push_given(
@@ -233,6 +284,7 @@ impl PairBatch {
         w_wall: &Vec3,
         arm: &Vec3,
         xi: &Vec3,
+        key: u32,
         k: &PairConstants,
     ) {
         let l = self.len;
@@ -248,12 +300,7 @@ impl PairBatch {
         set3(&mut self.arm_i, l, arm);
         set3(&mut self.arm_j, l, &Vec3::zeros());
         set3(&mut self.xi, l, xi);
-        self.e_star[l] = k.e_star;
-        self.g_star[l] = k.g_star;
-        self.damping[l] = k.damping;
-        self.tdr[l] = k.tangential_damping_ratio;
-        self.mu_s[l] = k.mu_s;
-        self.mu_r[l] = k.mu_r;
+        self.push_constants(l, key, k);
         self.len = l + 1;
     }
 
@@ -286,6 +333,7 @@ impl PairBatch {
     }
 
     fn evaluate_passes(&mut self, opts: &ContactOptions, dt: Real, hist: &mut [ContactHistory], geometry: bool) {
+        self.fill_constants();
         let type_a = matches!(opts.rolling, RollingModel::ConstantTorque);
         let passes = Passes {
             geometry,
@@ -323,9 +371,12 @@ impl PairBatch {
     #[inline(always)]
     fn geometry(&mut self) {
         for l in 0..BATCH {
-            let dist = self.dist2[l].sqrt();
-            let (nx, ny, nz) = (self.d[0][l] / dist, self.d[1][l] / dist, self.d[2][l] / dist);
-            let delta = self.rs[l] - dist;
+            let (dx, dy, dz) = (self.d[0][l], self.d[1][l], self.d[2][l]);
+            // |d|² and r_i + r_j as the contact scan computed them.
+            let rs = self.ri[l] + self.rj[l];
+            let dist = (dx * dx + dy * dy + dz * dz).sqrt();
+            let (nx, ny, nz) = (dx / dist, dy / dist, dz / dist);
+            let delta = rs - dist;
             let si = -(self.ri[l] - 0.5 * delta);
             let sj = self.rj[l] - 0.5 * delta;
             let (cix, ciy, ciz) = (nx * si, ny * si, nz * si);
@@ -348,7 +399,7 @@ impl PairBatch {
             self.n[1][l] = ny;
             self.n[2][l] = nz;
             self.delta[l] = delta;
-            self.r_eff[l] = self.ri[l] * self.rj[l] / self.rs[l];
+            self.r_eff[l] = self.ri[l] * self.rj[l] / rs;
             self.m_eff[l] = self.mi[l] * self.mj[l] / (self.mi[l] + self.mj[l]);
             self.v_rel[0][l] = vix - vjx;
             self.v_rel[1][l] = viy - vjy;
@@ -582,25 +633,38 @@ mod tests {
         let m1 = Material::from_youngs(3.0e7, 0.344, 1000.0);
         let m2 = Material::from_youngs(2.0e11, 0.3, 7800.0);
         let rollings = [RollingModel::None, RollingModel::ConstantTorque, RollingModel::Epsd { damping_ratio: 0.3 }];
-        for rolling in rollings {
+        // One material pair for the whole batch (its constants filled at once), or one per contact.
+        for (rolling, uniform) in rollings.into_iter().flat_map(|r| [(r, false), (r, true)]) {
             for clamp in [false, true] {
                 let opts = ContactOptions { rolling, clamp_normal_force: clamp };
                 let mut batch = PairBatch::default();
                 let mut hist = vec![ContactHistory::default(); BATCH];
                 let mut expect = Vec::new();
                 let mut sliding = 0;
+                let shared = PairConstants::new(
+                    &m1,
+                    &m2,
+                    &PairParams { restitution: 0.4, static_friction: 0.3, rolling_friction: 0.05 },
+                );
                 for l in 0..BATCH - 3 {
                     let e = rng.random_range(0.05..0.95);
                     let mu_r = if l % 3 == 0 { 0.0 } else { rng.random_range(0.0..0.1) };
-                    let k = PairConstants::new(
-                        &m1,
-                        if l % 2 == 0 { &m1 } else { &m2 },
-                        &PairParams {
-                            restitution: e,
-                            static_friction: rng.random_range(0.0..0.8),
-                            rolling_friction: mu_r,
-                        },
-                    );
+                    let (key, k) = if uniform {
+                        (7, shared)
+                    } else {
+                        (
+                            l as u32,
+                            PairConstants::new(
+                                &m1,
+                                if l % 2 == 0 { &m1 } else { &m2 },
+                                &PairParams {
+                                    restitution: e,
+                                    static_friction: rng.random_range(0.0..0.8),
+                                    rolling_friction: mu_r,
+                                },
+                            ),
+                        )
+                    };
                     let (ri, rj) = (rng.random_range(0.01..0.015), rng.random_range(0.01..0.015));
                     let (mi, mj) = (rng.random_range(0.005..0.02), rng.random_range(0.005..0.02));
                     let rs = ri + rj;
@@ -614,11 +678,8 @@ mod tests {
                         (v(&mut rng, 50.0), v(&mut rng, 50.0))
                     };
                     // Slow sticking contacts, with their history in the tangent plane (below).
-                    let (vj, wi, wj) = if l % 4 == 1 {
-                        (vi + v(&mut rng, 0.01), wi * 1e-3, wj * 1e-3)
-                    } else {
-                        (vj, wi, wj)
-                    };
+                    let (vj, wi, wj) =
+                        if l % 4 == 1 { (vi + v(&mut rng, 0.01), wi * 1e-3, wj * 1e-3) } else { (vj, wi, wj) };
                     let (armi, armj) = (v(&mut rng, 0.02), v(&mut rng, 0.02));
                     // Some histories lie in the tangent plane already (no rescale: the lane loop's
                     // own case), some do not (rescaled: a rare lane).
@@ -636,11 +697,10 @@ mod tests {
                         l as u32,
                         l as u32,
                         &d,
-                        dist2,
-                        rs,
                         PairSide { v: &vi, w: &wi, arm: &armi, r: ri, m: mi },
                         PairSide { v: &vj, w: &wj, arm: &armj, r: rj, m: mj },
                         &h0.xi,
+                        key,
                         &k,
                     );
                     // The scalar reference: the world's former per-pair code.
@@ -706,24 +766,30 @@ mod tests {
         let m1 = Material::from_youngs(3.0e7, 0.344, 1000.0);
         let steel = Material::from_youngs(2.0e11, 0.3, 7800.0);
         let rollings = [RollingModel::None, RollingModel::ConstantTorque, RollingModel::Epsd { damping_ratio: 0.3 }];
-        for rolling in rollings {
+        for (rolling, uniform) in rollings.into_iter().flat_map(|r| [(r, false), (r, true)]) {
             for clamp in [false, true] {
                 let opts = ContactOptions { rolling, clamp_normal_force: clamp };
                 let mut batch = PairBatch::default();
                 let mut hist = vec![ContactHistory::default(); BATCH];
                 let mut expect = Vec::new();
                 let mut sliding = 0;
+                let shared = PairConstants::new(
+                    &m1,
+                    &steel,
+                    &PairParams { restitution: 0.5, static_friction: 0.4, rolling_friction: 0.03 },
+                );
                 for l in 0..BATCH - 5 {
                     let mu_r = if l % 3 == 0 { 0.0 } else { rng.random_range(0.0..0.1) };
-                    let k = PairConstants::new(
-                        &m1,
-                        &steel,
-                        &PairParams {
+                    let (key, k) = if uniform {
+                        (3, shared)
+                    } else {
+                        let p = PairParams {
                             restitution: rng.random_range(0.05..0.95),
                             static_friction: rng.random_range(0.0..0.8),
                             rolling_friction: mu_r,
-                        },
-                    );
+                        };
+                        (l as u32, PairConstants::new(&m1, &steel, &p))
+                    };
                     let (r, m) = (rng.random_range(0.01..0.015), rng.random_range(0.005..0.02));
                     let n = v(&mut rng, 1.0).normalize();
                     let delta = r * rng.random_range(1e-4..0.03);
@@ -741,7 +807,7 @@ mod tests {
                     };
                     let h0 = ContactHistory { xi, roll: v(&mut rng, 1e-5) };
                     hist[l] = h0;
-                    batch.push_given(l as u32, l as u32, &n, delta, r, m, &v_rel, &w, &w_wall, &arm, &h0.xi, &k);
+                    batch.push_given(l as u32, l as u32, &n, delta, r, m, &v_rel, &w, &w_wall, &arm, &h0.xi, key, &k);
                     // The scalar reference: the world's former per-wall-contact code.
                     let type_a = matches!(rolling, RollingModel::ConstantTorque);
                     let input = ContactInput {

@@ -1162,16 +1162,16 @@ impl DemWorld {
                     let kj = &kin[j];
                     pair_contacts += 1;
                     cost[row] += 3;
+                    let (key, k) = mats.constants_keyed(ki.mat, kj.mat);
                     batch.push(
                         row as u32,
                         slot as u32,
                         &d,
-                        dist2,
-                        rs,
                         PairSide { v: &ki.v, w: &ki.w, arm: &ki.arm, r: ki.r, m: ki.m },
                         PairSide { v: &kj.v, w: &kj.w, arm: &kj.arm, r: kj.r, m: kj.m },
                         &hist[slot].xi,
-                        mats.constants(ki.mat, kj.mat),
+                        key,
+                        k,
                     );
                     if batch.is_full() {
                         flush(&mut batch, &mut out, hist, acc);
@@ -1255,6 +1255,7 @@ impl DemWorld {
                         let arm = s.arm + c_off;
                         let l = batch.len();
                         whist[l] = hist;
+                        let (key, k) = mats.constants_keyed(s.mat, wall.material);
                         batch.push_given(
                             row as u32,
                             wc.len() as u32,
@@ -1267,7 +1268,8 @@ impl DemWorld {
                             &kb.omega,
                             &arm,
                             &hist.xi,
-                            mats.constants(s.mat, wall.material),
+                            key,
+                            k,
                         );
                         wc.push(WallContact {
                             sphere: i as u32,
