@@ -70,6 +70,10 @@ pub(crate) struct PairBatch {
     /// Whether the lane loop left the contact to [`PairBatch::rare_lanes`]: its history had to be
     /// rescaled, or it slid, or spring and damping together went over the Coulomb cap.
     rare: [bool; BATCH],
+    /// Contacts of the last batch the common case did not cover (whichever law ran).
+    rare_count: usize,
+    /// Whether the next batch runs the full law in the lane loop (see [`PairBatch::law`]).
+    full: bool,
     e_star: Lane,
     g_star: Lane,
     damping: Lane,
@@ -123,6 +127,8 @@ impl Default for PairBatch {
             xi: z3,
             xi_out: z3,
             rare: [false; BATCH],
+            rare_count: 0,
+            full: false,
             e_star: z,
             g_star: z,
             damping: z,
@@ -336,6 +342,7 @@ impl PairBatch {
         self.fill_constants();
         let type_a = matches!(opts.rolling, RollingModel::ConstantTorque);
         let passes = Passes {
+            full: self.full,
             geometry,
             law: !matches!(opts.rolling, RollingModel::Epsd { .. }),
             clamp: opts.clamp_normal_force,
@@ -356,7 +363,11 @@ impl PairBatch {
         #[cfg(not(target_arch = "x86_64"))]
         run(self, passes, dt);
         if passes.law {
-            self.rare_lanes(opts, dt);
+            if !passes.full {
+                self.rare_lanes(opts, dt);
+            }
+            // The next batch takes the full law if a fifth or more of this one's contacts were rare.
+            self.full = self.rare_count * 5 >= self.len.max(1);
         } else {
             self.scalar_law(opts, dt, hist);
         }
@@ -408,18 +419,24 @@ impl PairBatch {
     }
 
     /// [`hertz_mindlin`] without the `epsd` rolling model, lane by lane, branches as selects; then the
-    /// torques about both bodies' centres of mass. The common case only: a contact whose history
-    /// must be rescaled onto the tangent plane (1.5 % of the contacts of `box600`), or that slides or
-    /// goes over the Coulomb cap (6.7 %), is marked `rare` and evaluated again by
-    /// [`PairBatch::rare_lanes`]. So the lane loop carries neither of those two chains of a square
-    /// root and a division, which bound its speed when every lane took them.
+    /// torques about both bodies' centres of mass.
     ///
-    /// The two options are constants of the compiled copy: as run-time flags the compiler kept the
+    /// Unless `FULL`, the common case only: a contact whose history must be rescaled onto the
+    /// tangent plane (1.5 % of the contacts of `box600`'s settled bed), or that slides or goes over
+    /// the Coulomb cap (6.7 %), is marked `rare` and evaluated again by [`PairBatch::rare_lanes`], so
+    /// the lane loop carries neither of those two chains of a square root and a division, which bound
+    /// its speed when every lane took them. Where many contacts are rare (a flowing bed: the filling
+    /// device), `FULL` takes both cases in the lane loop as selects and leaves nothing to the scalar
+    /// law. Both give the same bits; [`PairBatch::evaluate`] picks one per batch from the share of
+    /// rare contacts in the batch before (`rare_count`).
+    ///
+    /// The options are constants of the compiled copy: as run-time flags the compiler kept the
     /// rolling block in the lane loop under a mask (three square roots and two divisions per lane,
     /// and masked loads and stores) even where no contact has rolling friction.
     #[inline(always)]
-    fn law<const CLAMP: bool, const TYPE_A: bool>(&mut self, dt: Real) {
+    fn law<const CLAMP: bool, const TYPE_A: bool, const FULL: bool>(&mut self, dt: Real) {
         let (clamp, type_a) = (CLAMP, TYPE_A);
+        let mut rare_count = 0usize;
         for l in 0..BATCH {
             let (nx, ny, nz) = (self.n[0][l], self.n[1][l], self.n[2][l]);
             let (vx, vy, vz) = (self.v_rel[0][l], self.v_rel[1][l], self.v_rel[2][l]);
@@ -442,7 +459,13 @@ impl PairBatch {
             let len1_sq = px * px + py * py + pz * pz;
             let keep = hn * hn <= 1e-8 * len0_sq || len1_sq <= 0.0;
             // Where `keep`, the rescale is 1, and p · 1 = p.
-            let (xx, xy, xz) = (px + vtx * dt, py + vty * dt, pz + vtz * dt);
+            let (px, py, pz) = if FULL {
+                let rescale = if keep { 1.0 } else { (len0_sq / len1_sq).sqrt() };
+                (px * rescale, py * rescale, pz * rescale)
+            } else {
+                (px, py, pz)
+            };
+            let (mut xx, mut xy, mut xz) = (px + vtx * dt, py + vty * dt, pz + vtz * dt);
             let s_t = 8.0 * self.g_star[l] * sqrt_rd;
             let (sx, sy, sz) = (xx * -s_t, xy * -s_t, xz * -s_t);
             let f_limit = self.mu_s[l] * fn_total.abs();
@@ -453,9 +476,28 @@ impl PairBatch {
             let (gx, gy, gz) = (sx - vtx * gamma_t, sy - vty * gamma_t, sz - vtz * gamma_t);
             let f_sq = gx * gx + gy * gy + gz * gz;
             let over = f_sq > lim_sq;
-            self.rare[l] = !keep | slide | over;
-            // Neither sliding nor over the cap: the force is spring + damping, ξ as integrated.
-            let (ftx, fty, ftz) = (gx, gy, gz);
+            let rare = !keep | slide | over;
+            rare_count += (rare & (l < self.len)) as usize;
+            let (ftx, fty, ftz) = if FULL {
+                // Sliding on the spring alone, or spring + damping over the cap: one root serves both.
+                let ratio = f_limit / (if slide { spring_sq } else { f_sq }).sqrt();
+                if slide {
+                    xx *= ratio;
+                    xy *= ratio;
+                    xz *= ratio;
+                }
+                if slide {
+                    (sx * ratio, sy * ratio, sz * ratio)
+                } else if over {
+                    (gx * ratio, gy * ratio, gz * ratio)
+                } else {
+                    (gx, gy, gz)
+                }
+            } else {
+                self.rare[l] = rare;
+                // Neither sliding nor over the cap: the force is spring + damping, ξ as integrated.
+                (gx, gy, gz)
+            };
             self.xi_out[0][l] = xx;
             self.xi_out[1][l] = xy;
             self.xi_out[2][l] = xz;
@@ -501,6 +543,7 @@ impl PairBatch {
             self.tj[1][l] = (bz * mx - bx * mz) + rjy;
             self.tj[2][l] = (bx * my - by * mx) + rjz;
         }
+        self.rare_count = rare_count;
     }
 
     /// The contacts the lane loop marked `rare`, by the scalar [`hertz_mindlin`] (the same bits as the
@@ -581,6 +624,8 @@ impl PairBatch {
 /// What the lane passes compute.
 #[derive(Clone, Copy, Debug)]
 struct Passes {
+    /// The full law in the lane loop, nothing left to the scalar law (see [`PairBatch::law`]).
+    full: bool,
     /// Derive the geometry from the centres (else it was given, see [`PairBatch::push_given`]).
     geometry: bool,
     /// Run the batched law (else only the geometry; the `epsd` law then runs per contact).
@@ -598,11 +643,15 @@ fn run(b: &mut PairBatch, passes: Passes, dt: Real) {
         b.geometry();
     }
     if passes.law {
-        match (passes.clamp, passes.type_a) {
-            (false, false) => b.law::<false, false>(dt),
-            (false, true) => b.law::<false, true>(dt),
-            (true, false) => b.law::<true, false>(dt),
-            (true, true) => b.law::<true, true>(dt),
+        match (passes.clamp, passes.type_a, passes.full) {
+            (false, false, false) => b.law::<false, false, false>(dt),
+            (false, true, false) => b.law::<false, true, false>(dt),
+            (true, false, false) => b.law::<true, false, false>(dt),
+            (true, true, false) => b.law::<true, true, false>(dt),
+            (false, false, true) => b.law::<false, false, true>(dt),
+            (false, true, true) => b.law::<false, true, true>(dt),
+            (true, false, true) => b.law::<true, false, true>(dt),
+            (true, true, true) => b.law::<true, true, true>(dt),
         }
     }
 }
@@ -635,9 +684,9 @@ mod tests {
         let rollings = [RollingModel::None, RollingModel::ConstantTorque, RollingModel::Epsd { damping_ratio: 0.3 }];
         // One material pair for the whole batch (its constants filled at once), or one per contact.
         for (rolling, uniform) in rollings.into_iter().flat_map(|r| [(r, false), (r, true)]) {
-            for clamp in [false, true] {
+            for (clamp, full) in [(false, false), (false, true), (true, false), (true, true)] {
                 let opts = ContactOptions { rolling, clamp_normal_force: clamp };
-                let mut batch = PairBatch::default();
+                let mut batch = PairBatch { full, ..PairBatch::default() };
                 let mut hist = vec![ContactHistory::default(); BATCH];
                 let mut expect = Vec::new();
                 let mut sliding = 0;
@@ -737,7 +786,7 @@ mod tests {
                 // Both branches of the Coulomb cap are exercised.
                 assert!(sliding > 2 && sliding < expect.len() - 2, "{sliding} of {} slide", expect.len());
                 batch.evaluate(&opts, 1e-5, &mut hist);
-                if !matches!(rolling, RollingModel::Epsd { .. }) {
+                if !full && !matches!(rolling, RollingModel::Epsd { .. }) {
                     // Both the lane loop's common case and its rare lanes are exercised, with a
                     // history.
                     let common = (0..expect.len()).filter(|&l| !batch.rare[l] && hist[l].xi != Vec3::zeros()).count();
@@ -746,7 +795,7 @@ mod tests {
                 }
                 for (l, (f, ti, tj, h)) in expect.iter().enumerate() {
                     let bits = |a: &Vec3| a.map(Real::to_bits);
-                    assert_eq!(bits(&get3(&batch.f, l)), bits(f), "force, lane {l}, {opts:?}");
+                    assert_eq!(bits(&get3(&batch.f, l)), bits(f), "force, lane {l}, {opts:?}, full {full}");
                     assert_eq!(bits(&get3(&batch.ti, l)), bits(ti), "torque i, lane {l}, {opts:?}");
                     assert_eq!(bits(&get3(&batch.tj, l)), bits(tj), "torque j, lane {l}, {opts:?}");
                     assert_eq!(bits(&batch.xi(l)), bits(&h.xi), "history, lane {l}, {opts:?}");
@@ -767,9 +816,9 @@ mod tests {
         let steel = Material::from_youngs(2.0e11, 0.3, 7800.0);
         let rollings = [RollingModel::None, RollingModel::ConstantTorque, RollingModel::Epsd { damping_ratio: 0.3 }];
         for (rolling, uniform) in rollings.into_iter().flat_map(|r| [(r, false), (r, true)]) {
-            for clamp in [false, true] {
+            for (clamp, full) in [(false, false), (false, true), (true, false), (true, true)] {
                 let opts = ContactOptions { rolling, clamp_normal_force: clamp };
-                let mut batch = PairBatch::default();
+                let mut batch = PairBatch { full, ..PairBatch::default() };
                 let mut hist = vec![ContactHistory::default(); BATCH];
                 let mut expect = Vec::new();
                 let mut sliding = 0;
@@ -828,14 +877,14 @@ mod tests {
                 }
                 assert!(sliding > 2 && sliding < expect.len() - 2, "{sliding} of {} slide", expect.len());
                 batch.evaluate_given(&opts, 1e-5, &mut hist);
-                if !matches!(rolling, RollingModel::Epsd { .. }) {
+                if !full && !matches!(rolling, RollingModel::Epsd { .. }) {
                     let common = (0..expect.len()).filter(|&l| !batch.rare[l] && hist[l].xi != Vec3::zeros()).count();
                     let rare = (0..expect.len()).filter(|&l| batch.rare[l]).count();
                     assert!(common > 2 && rare > 2, "{common} common, {rare} rare lanes");
                 }
                 for (l, (f, ti, roll_j, h)) in expect.iter().enumerate() {
                     let bits = |a: &Vec3| a.map(Real::to_bits);
-                    assert_eq!(bits(&get3(&batch.f, l)), bits(f), "force, lane {l}, {opts:?}");
+                    assert_eq!(bits(&get3(&batch.f, l)), bits(f), "force, lane {l}, {opts:?}, full {full}");
                     assert_eq!(bits(&get3(&batch.ti, l)), bits(ti), "torque, lane {l}, {opts:?}");
                     assert_eq!(bits(&batch.roll_j(l, &opts)), bits(roll_j), "wall torque, lane {l}, {opts:?}");
                     assert_eq!(bits(&batch.xi(l)), bits(&h.xi), "history, lane {l}, {opts:?}");
