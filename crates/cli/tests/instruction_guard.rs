@@ -20,7 +20,9 @@
 //! plain spheres, whose one division chain is short, but 2 % less time on box600; fewer for clumps).
 //! Since 2026-12-23: clump200 820, its lattice a bounding radius from the walls as the peer's (the same
 //! code, a different state 2,000 steps in); box600 783, plain spheres' orientations no longer
-//! integrated (`SimParams::sphere_orientation`).
+//! integrated (`SimParams::sphere_orientation`). Then 716 / 755 / 938: the contact law's options as
+//! constants of its compiled copies, its rare cases (rescaled, sliding, capped) out of the common
+//! lane loop, the walls' contacts through the batched law, a plane's contact without a call.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -76,12 +78,12 @@ fn bench_case(case: &str, recorded: f64) {
 
 #[test]
 fn box600_instructions_per_sphere_step_stay_bounded() {
-    bench_case("box600", 783.0);
+    bench_case("box600", 716.0);
 }
 
 #[test]
 fn clump200_instructions_per_sphere_step_stay_bounded() {
-    bench_case("clump200", 820.0);
+    bench_case("clump200", 755.0);
 }
 
 /// The whole seed-filling device (meshed rake bars on the moving chain, box planes, counter): 120 billets
@@ -117,6 +119,6 @@ fn fill_instructions_per_sphere_step_stay_bounded() {
     assert_eq!(sb["billets_thrown"], 0, "the guard case changed: {sb}");
     // About 5,000 steps of 40 µs (20 % of the Rayleigh time) with 360 spheres.
     let steps = sb["steps"].as_u64().unwrap() - sa["steps"].as_u64().unwrap();
-    check("fill (chain running)", (b - a) as f64 / (steps as f64 * 360.0), 999.0);
+    check("fill (chain running)", (b - a) as f64 / (steps as f64 * 360.0), 938.0);
     let _ = std::fs::remove_dir_all(&dir);
 }
