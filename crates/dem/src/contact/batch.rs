@@ -317,6 +317,24 @@ impl PairBatch {
         if matches!(opts.rolling, RollingModel::None) { Vec3::zeros() } else { get3(&self.roll_j, l) }
     }
 
+    /// Force on the first sphere of contact `l` (N), after [`PairBatch::evaluate`].
+    #[inline(always)]
+    pub fn force(&self, l: usize) -> Vec3 {
+        get3(&self.f, l)
+    }
+
+    /// Torque on the first sphere's body about its centre of mass, contact `l` (N·m).
+    #[inline(always)]
+    pub fn torque_i(&self, l: usize) -> Vec3 {
+        get3(&self.ti, l)
+    }
+
+    /// Torque on the second sphere's body about its centre of mass, contact `l` (N·m).
+    #[inline(always)]
+    pub fn torque_j(&self, l: usize) -> Vec3 {
+        get3(&self.tj, l)
+    }
+
     /// The advanced tangential history of contact `l` (m).
     #[inline]
     pub fn xi(&self, l: usize) -> Vec3 {
@@ -674,6 +692,30 @@ mod tests {
         Vec3::new(rng.random_range(-s..s), rng.random_range(-s..s), rng.random_range(-s..s))
     }
 
+    /// Every combination the tests run: the rolling model, one material pair for the whole batch (its
+    /// constants filled at once) or one per contact, the clamp, and the full law forced or not.
+    fn cases() -> impl Iterator<Item = (ContactOptions, bool, bool)> {
+        let rollings = [RollingModel::None, RollingModel::ConstantTorque, RollingModel::Epsd { damping_ratio: 0.3 }];
+        rollings.into_iter().flat_map(|rolling| {
+            [false, true].into_iter().flat_map(move |uniform| {
+                [(false, false), (false, true), (true, false), (true, true)]
+                    .into_iter()
+                    .map(move |(clamp, full)| (ContactOptions { rolling, clamp_normal_force: clamp }, uniform, full))
+            })
+        })
+    }
+
+    /// Unless the full law ran (or the `epsd` law, which has no lane loop), both the lane loop's
+    /// common case, with a history, and its rare lanes were exercised.
+    fn assert_both_lane_kinds(batch: &PairBatch, n: usize, hist: &[ContactHistory], opts: &ContactOptions, full: bool) {
+        if full || matches!(opts.rolling, RollingModel::Epsd { .. }) {
+            return;
+        }
+        let common = (0..n).filter(|&l| !batch.rare[l] && hist[l].xi != Vec3::zeros()).count();
+        let rare = (0..n).filter(|&l| batch.rare[l]).count();
+        assert!(common > 2 && rare > 2, "{common} common, {rare} rare lanes");
+    }
+
     /// The batch gives the scalar law's bits, over random contacts that stick, slide, spin and roll,
     /// for every rolling model and with the normal-force clamp on and off.
     #[test]
@@ -681,127 +723,117 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let m1 = Material::from_youngs(3.0e7, 0.344, 1000.0);
         let m2 = Material::from_youngs(2.0e11, 0.3, 7800.0);
-        let rollings = [RollingModel::None, RollingModel::ConstantTorque, RollingModel::Epsd { damping_ratio: 0.3 }];
-        // One material pair for the whole batch (its constants filled at once), or one per contact.
-        for (rolling, uniform) in rollings.into_iter().flat_map(|r| [(r, false), (r, true)]) {
-            for (clamp, full) in [(false, false), (false, true), (true, false), (true, true)] {
-                let opts = ContactOptions { rolling, clamp_normal_force: clamp };
-                let mut batch = PairBatch { full, ..PairBatch::default() };
-                let mut hist = vec![ContactHistory::default(); BATCH];
-                let mut expect = Vec::new();
-                let mut sliding = 0;
-                let shared = PairConstants::new(
-                    &m1,
-                    &m2,
-                    &PairParams { restitution: 0.4, static_friction: 0.3, rolling_friction: 0.05 },
-                );
-                for l in 0..BATCH - 3 {
-                    let e = rng.random_range(0.05..0.95);
-                    let mu_r = if l % 3 == 0 { 0.0 } else { rng.random_range(0.0..0.1) };
-                    let (key, k) = if uniform {
-                        (7, shared)
-                    } else {
-                        (
-                            l as u32,
-                            PairConstants::new(
-                                &m1,
-                                if l % 2 == 0 { &m1 } else { &m2 },
-                                &PairParams {
-                                    restitution: e,
-                                    static_friction: rng.random_range(0.0..0.8),
-                                    rolling_friction: mu_r,
-                                },
-                            ),
-                        )
-                    };
-                    let (ri, rj) = (rng.random_range(0.01..0.015), rng.random_range(0.01..0.015));
-                    let (mi, mj) = (rng.random_range(0.005..0.02), rng.random_range(0.005..0.02));
-                    let rs = ri + rj;
-                    let dir = v(&mut rng, 1.0).normalize();
-                    let d = dir * (rs * rng.random_range(0.97..0.9999));
-                    let dist2 = d.norm_squared();
-                    let (vi, vj) = (v(&mut rng, 2.0), v(&mut rng, 2.0));
-                    let (wi, wj) = if l % 5 == 0 {
-                        (Vec3::zeros(), v(&mut rng, 50.0))
-                    } else {
-                        (v(&mut rng, 50.0), v(&mut rng, 50.0))
-                    };
-                    // Slow sticking contacts, with their history in the tangent plane (below).
-                    let (vj, wi, wj) =
-                        if l % 4 == 1 { (vi + v(&mut rng, 0.01), wi * 1e-3, wj * 1e-3) } else { (vj, wi, wj) };
-                    let (armi, armj) = (v(&mut rng, 0.02), v(&mut rng, 0.02));
-                    // Some histories lie in the tangent plane already (no rescale: the lane loop's
-                    // own case), some do not (rescaled: a rare lane).
-                    let xi = match l % 4 {
-                        0 => Vec3::zeros(),
-                        1 => {
-                            let x = v(&mut rng, 1e-5);
-                            x - dir * dir.dot(&x)
-                        }
-                        _ => v(&mut rng, 1e-4),
-                    };
-                    let h0 = ContactHistory { xi, roll: v(&mut rng, 1e-5) };
-                    hist[l] = h0;
-                    batch.push(
+        for (opts, uniform, full) in cases() {
+            let rolling = opts.rolling;
+            let mut batch = PairBatch { full, ..PairBatch::default() };
+            let mut hist = vec![ContactHistory::default(); BATCH];
+            let mut expect = Vec::new();
+            let mut sliding = 0;
+            let shared = PairConstants::new(
+                &m1,
+                &m2,
+                &PairParams { restitution: 0.4, static_friction: 0.3, rolling_friction: 0.05 },
+            );
+            for l in 0..BATCH - 3 {
+                let e = rng.random_range(0.05..0.95);
+                let mu_r = if l % 3 == 0 { 0.0 } else { rng.random_range(0.0..0.1) };
+                let (key, k) = if uniform {
+                    (7, shared)
+                } else {
+                    (
                         l as u32,
-                        l as u32,
-                        &d,
-                        PairSide { v: &vi, w: &wi, arm: &armi, r: ri, m: mi },
-                        PairSide { v: &vj, w: &wj, arm: &armj, r: rj, m: mj },
-                        &h0.xi,
-                        key,
-                        &k,
-                    );
-                    // The scalar reference: the world's former per-pair code.
-                    let dist = dist2.sqrt();
-                    let nrm = d / dist;
-                    let delta = rs - dist;
-                    let ci = nrm * (-(ri - 0.5 * delta));
-                    let cj = nrm * (rj - 0.5 * delta);
-                    let arm_i = armi + ci;
-                    let arm_j = armj + cj;
-                    let type_a = matches!(rolling, RollingModel::ConstantTorque);
-                    let (ai, aj) = if type_a && k.mu_r > 0.0 { (arm_i.norm(), arm_j.norm()) } else { (0.0, 0.0) };
-                    let input = ContactInput {
-                        normal: nrm,
-                        overlap: delta,
-                        r_eff: ri * rj / rs,
-                        m_eff: mi * mj / (mi + mj),
-                        v_rel: (vi + wi.cross(&ci)) - (vj + wj.cross(&cj)),
-                        omega_i: wi,
-                        omega_j: wj,
-                        arm_i: ai,
-                        arm_j: aj,
-                    };
-                    let mut h = h0;
-                    let res = hertz_mindlin(&input, &k, &opts, &mut h, 1e-5);
-                    sliding += res.sliding as usize;
-                    expect.push((
-                        res.force,
-                        arm_i.cross(&res.force) + res.roll_torque_i,
-                        arm_j.cross(&(-res.force)) + res.roll_torque_j,
-                        h,
-                    ));
-                }
-                // Both branches of the Coulomb cap are exercised.
-                assert!(sliding > 2 && sliding < expect.len() - 2, "{sliding} of {} slide", expect.len());
-                batch.evaluate(&opts, 1e-5, &mut hist);
-                if !full && !matches!(rolling, RollingModel::Epsd { .. }) {
-                    // Both the lane loop's common case and its rare lanes are exercised, with a
-                    // history.
-                    let common = (0..expect.len()).filter(|&l| !batch.rare[l] && hist[l].xi != Vec3::zeros()).count();
-                    let rare = (0..expect.len()).filter(|&l| batch.rare[l]).count();
-                    assert!(common > 2 && rare > 2, "{common} common, {rare} rare lanes");
-                }
-                for (l, (f, ti, tj, h)) in expect.iter().enumerate() {
-                    let bits = |a: &Vec3| a.map(Real::to_bits);
-                    assert_eq!(bits(&get3(&batch.f, l)), bits(f), "force, lane {l}, {opts:?}, full {full}");
-                    assert_eq!(bits(&get3(&batch.ti, l)), bits(ti), "torque i, lane {l}, {opts:?}");
-                    assert_eq!(bits(&get3(&batch.tj, l)), bits(tj), "torque j, lane {l}, {opts:?}");
-                    assert_eq!(bits(&batch.xi(l)), bits(&h.xi), "history, lane {l}, {opts:?}");
-                    if matches!(rolling, RollingModel::Epsd { .. }) {
-                        assert_eq!(bits(&hist[l].roll), bits(&h.roll), "rolling history, lane {l}");
+                        PairConstants::new(
+                            &m1,
+                            if l % 2 == 0 { &m1 } else { &m2 },
+                            &PairParams {
+                                restitution: e,
+                                static_friction: rng.random_range(0.0..0.8),
+                                rolling_friction: mu_r,
+                            },
+                        ),
+                    )
+                };
+                let (ri, rj) = (rng.random_range(0.01..0.015), rng.random_range(0.01..0.015));
+                let (mi, mj) = (rng.random_range(0.005..0.02), rng.random_range(0.005..0.02));
+                let rs = ri + rj;
+                let dir = v(&mut rng, 1.0).normalize();
+                let d = dir * (rs * rng.random_range(0.97..0.9999));
+                let dist2 = d.norm_squared();
+                let (vi, vj) = (v(&mut rng, 2.0), v(&mut rng, 2.0));
+                let (wi, wj) = if l % 5 == 0 {
+                    (Vec3::zeros(), v(&mut rng, 50.0))
+                } else {
+                    (v(&mut rng, 50.0), v(&mut rng, 50.0))
+                };
+                // Slow sticking contacts, with their history in the tangent plane (below).
+                let (vj, wi, wj) =
+                    if l % 4 == 1 { (vi + v(&mut rng, 0.01), wi * 1e-3, wj * 1e-3) } else { (vj, wi, wj) };
+                let (armi, armj) = (v(&mut rng, 0.02), v(&mut rng, 0.02));
+                // Some histories lie in the tangent plane already (no rescale: the lane loop's
+                // own case), some do not (rescaled: a rare lane).
+                let xi = match l % 4 {
+                    0 => Vec3::zeros(),
+                    1 => {
+                        let x = v(&mut rng, 1e-5);
+                        x - dir * dir.dot(&x)
                     }
+                    _ => v(&mut rng, 1e-4),
+                };
+                let h0 = ContactHistory { xi, roll: v(&mut rng, 1e-5) };
+                hist[l] = h0;
+                batch.push(
+                    l as u32,
+                    l as u32,
+                    &d,
+                    PairSide { v: &vi, w: &wi, arm: &armi, r: ri, m: mi },
+                    PairSide { v: &vj, w: &wj, arm: &armj, r: rj, m: mj },
+                    &h0.xi,
+                    key,
+                    &k,
+                );
+                // The scalar reference: the world's former per-pair code.
+                let dist = dist2.sqrt();
+                let nrm = d / dist;
+                let delta = rs - dist;
+                let ci = nrm * (-(ri - 0.5 * delta));
+                let cj = nrm * (rj - 0.5 * delta);
+                let arm_i = armi + ci;
+                let arm_j = armj + cj;
+                let type_a = matches!(rolling, RollingModel::ConstantTorque);
+                let (ai, aj) = if type_a && k.mu_r > 0.0 { (arm_i.norm(), arm_j.norm()) } else { (0.0, 0.0) };
+                let input = ContactInput {
+                    normal: nrm,
+                    overlap: delta,
+                    r_eff: ri * rj / rs,
+                    m_eff: mi * mj / (mi + mj),
+                    v_rel: (vi + wi.cross(&ci)) - (vj + wj.cross(&cj)),
+                    omega_i: wi,
+                    omega_j: wj,
+                    arm_i: ai,
+                    arm_j: aj,
+                };
+                let mut h = h0;
+                let res = hertz_mindlin(&input, &k, &opts, &mut h, 1e-5);
+                sliding += res.sliding as usize;
+                expect.push((
+                    res.force,
+                    arm_i.cross(&res.force) + res.roll_torque_i,
+                    arm_j.cross(&(-res.force)) + res.roll_torque_j,
+                    h,
+                ));
+            }
+            // Both branches of the Coulomb cap are exercised.
+            assert!(sliding > 2 && sliding < expect.len() - 2, "{sliding} of {} slide", expect.len());
+            batch.evaluate(&opts, 1e-5, &mut hist);
+            assert_both_lane_kinds(&batch, expect.len(), &hist, &opts, full);
+            for (l, (f, ti, tj, h)) in expect.iter().enumerate() {
+                let bits = |a: &Vec3| a.map(Real::to_bits);
+                assert_eq!(bits(&get3(&batch.f, l)), bits(f), "force, lane {l}, {opts:?}, full {full}");
+                assert_eq!(bits(&get3(&batch.ti, l)), bits(ti), "torque i, lane {l}, {opts:?}");
+                assert_eq!(bits(&get3(&batch.tj, l)), bits(tj), "torque j, lane {l}, {opts:?}");
+                assert_eq!(bits(&batch.xi(l)), bits(&h.xi), "history, lane {l}, {opts:?}");
+                if matches!(rolling, RollingModel::Epsd { .. }) {
+                    assert_eq!(bits(&hist[l].roll), bits(&h.roll), "rolling history, lane {l}");
                 }
             }
         }
@@ -814,83 +846,76 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         let m1 = Material::from_youngs(3.0e7, 0.344, 1000.0);
         let steel = Material::from_youngs(2.0e11, 0.3, 7800.0);
-        let rollings = [RollingModel::None, RollingModel::ConstantTorque, RollingModel::Epsd { damping_ratio: 0.3 }];
-        for (rolling, uniform) in rollings.into_iter().flat_map(|r| [(r, false), (r, true)]) {
-            for (clamp, full) in [(false, false), (false, true), (true, false), (true, true)] {
-                let opts = ContactOptions { rolling, clamp_normal_force: clamp };
-                let mut batch = PairBatch { full, ..PairBatch::default() };
-                let mut hist = vec![ContactHistory::default(); BATCH];
-                let mut expect = Vec::new();
-                let mut sliding = 0;
-                let shared = PairConstants::new(
-                    &m1,
-                    &steel,
-                    &PairParams { restitution: 0.5, static_friction: 0.4, rolling_friction: 0.03 },
-                );
-                for l in 0..BATCH - 5 {
-                    let mu_r = if l % 3 == 0 { 0.0 } else { rng.random_range(0.0..0.1) };
-                    let (key, k) = if uniform {
-                        (3, shared)
-                    } else {
-                        let p = PairParams {
-                            restitution: rng.random_range(0.05..0.95),
-                            static_friction: rng.random_range(0.0..0.8),
-                            rolling_friction: mu_r,
-                        };
-                        (l as u32, PairConstants::new(&m1, &steel, &p))
+        for (opts, uniform, full) in cases() {
+            let rolling = opts.rolling;
+            let mut batch = PairBatch { full, ..PairBatch::default() };
+            let mut hist = vec![ContactHistory::default(); BATCH];
+            let mut expect = Vec::new();
+            let mut sliding = 0;
+            let shared = PairConstants::new(
+                &m1,
+                &steel,
+                &PairParams { restitution: 0.5, static_friction: 0.4, rolling_friction: 0.03 },
+            );
+            for l in 0..BATCH - 5 {
+                let mu_r = if l % 3 == 0 { 0.0 } else { rng.random_range(0.0..0.1) };
+                let (key, k) = if uniform {
+                    (3, shared)
+                } else {
+                    let p = PairParams {
+                        restitution: rng.random_range(0.05..0.95),
+                        static_friction: rng.random_range(0.0..0.8),
+                        rolling_friction: mu_r,
                     };
-                    let (r, m) = (rng.random_range(0.01..0.015), rng.random_range(0.005..0.02));
-                    let n = v(&mut rng, 1.0).normalize();
-                    let delta = r * rng.random_range(1e-4..0.03);
-                    let v_rel = v(&mut rng, if l % 2 == 0 { 2.0 } else { 0.01 });
-                    let w = if l % 5 == 0 { Vec3::zeros() } else { v(&mut rng, 50.0) };
-                    let w_wall = if l % 2 == 0 { Vec3::zeros() } else { v(&mut rng, 5.0) };
-                    let arm = v(&mut rng, 0.02);
-                    let xi = match l % 4 {
-                        0 => Vec3::zeros(),
-                        1 => {
-                            let x = v(&mut rng, 1e-6);
-                            x - n * n.dot(&x)
-                        }
-                        _ => v(&mut rng, 1e-6),
-                    };
-                    let h0 = ContactHistory { xi, roll: v(&mut rng, 1e-5) };
-                    hist[l] = h0;
-                    batch.push_given(l as u32, l as u32, &n, delta, r, m, &v_rel, &w, &w_wall, &arm, &h0.xi, key, &k);
-                    // The scalar reference: the world's former per-wall-contact code.
-                    let type_a = matches!(rolling, RollingModel::ConstantTorque);
-                    let input = ContactInput {
-                        normal: n,
-                        overlap: delta,
-                        r_eff: r,
-                        m_eff: m,
-                        v_rel,
-                        omega_i: w,
-                        omega_j: w_wall,
-                        arm_i: if type_a && k.mu_r > 0.0 { arm.norm() } else { 0.0 },
-                        arm_j: 0.0,
-                    };
-                    let mut h = h0;
-                    let res = hertz_mindlin(&input, &k, &opts, &mut h, 1e-5);
-                    sliding += res.sliding as usize;
-                    expect.push((res.force, arm.cross(&res.force) + res.roll_torque_i, res.roll_torque_j, h));
-                }
-                assert!(sliding > 2 && sliding < expect.len() - 2, "{sliding} of {} slide", expect.len());
-                batch.evaluate_given(&opts, 1e-5, &mut hist);
-                if !full && !matches!(rolling, RollingModel::Epsd { .. }) {
-                    let common = (0..expect.len()).filter(|&l| !batch.rare[l] && hist[l].xi != Vec3::zeros()).count();
-                    let rare = (0..expect.len()).filter(|&l| batch.rare[l]).count();
-                    assert!(common > 2 && rare > 2, "{common} common, {rare} rare lanes");
-                }
-                for (l, (f, ti, roll_j, h)) in expect.iter().enumerate() {
-                    let bits = |a: &Vec3| a.map(Real::to_bits);
-                    assert_eq!(bits(&get3(&batch.f, l)), bits(f), "force, lane {l}, {opts:?}, full {full}");
-                    assert_eq!(bits(&get3(&batch.ti, l)), bits(ti), "torque, lane {l}, {opts:?}");
-                    assert_eq!(bits(&batch.roll_j(l, &opts)), bits(roll_j), "wall torque, lane {l}, {opts:?}");
-                    assert_eq!(bits(&batch.xi(l)), bits(&h.xi), "history, lane {l}, {opts:?}");
-                    if matches!(rolling, RollingModel::Epsd { .. }) {
-                        assert_eq!(bits(&hist[l].roll), bits(&h.roll), "rolling history, lane {l}");
+                    (l as u32, PairConstants::new(&m1, &steel, &p))
+                };
+                let (r, m) = (rng.random_range(0.01..0.015), rng.random_range(0.005..0.02));
+                let n = v(&mut rng, 1.0).normalize();
+                let delta = r * rng.random_range(1e-4..0.03);
+                let v_rel = v(&mut rng, if l % 2 == 0 { 2.0 } else { 0.01 });
+                let w = if l % 5 == 0 { Vec3::zeros() } else { v(&mut rng, 50.0) };
+                let w_wall = if l % 2 == 0 { Vec3::zeros() } else { v(&mut rng, 5.0) };
+                let arm = v(&mut rng, 0.02);
+                let xi = match l % 4 {
+                    0 => Vec3::zeros(),
+                    1 => {
+                        let x = v(&mut rng, 1e-6);
+                        x - n * n.dot(&x)
                     }
+                    _ => v(&mut rng, 1e-6),
+                };
+                let h0 = ContactHistory { xi, roll: v(&mut rng, 1e-5) };
+                hist[l] = h0;
+                batch.push_given(l as u32, l as u32, &n, delta, r, m, &v_rel, &w, &w_wall, &arm, &h0.xi, key, &k);
+                // The scalar reference: the world's former per-wall-contact code.
+                let type_a = matches!(rolling, RollingModel::ConstantTorque);
+                let input = ContactInput {
+                    normal: n,
+                    overlap: delta,
+                    r_eff: r,
+                    m_eff: m,
+                    v_rel,
+                    omega_i: w,
+                    omega_j: w_wall,
+                    arm_i: if type_a && k.mu_r > 0.0 { arm.norm() } else { 0.0 },
+                    arm_j: 0.0,
+                };
+                let mut h = h0;
+                let res = hertz_mindlin(&input, &k, &opts, &mut h, 1e-5);
+                sliding += res.sliding as usize;
+                expect.push((res.force, arm.cross(&res.force) + res.roll_torque_i, res.roll_torque_j, h));
+            }
+            assert!(sliding > 2 && sliding < expect.len() - 2, "{sliding} of {} slide", expect.len());
+            batch.evaluate_given(&opts, 1e-5, &mut hist);
+            assert_both_lane_kinds(&batch, expect.len(), &hist, &opts, full);
+            for (l, (f, ti, roll_j, h)) in expect.iter().enumerate() {
+                let bits = |a: &Vec3| a.map(Real::to_bits);
+                assert_eq!(bits(&get3(&batch.f, l)), bits(f), "force, lane {l}, {opts:?}, full {full}");
+                assert_eq!(bits(&get3(&batch.ti, l)), bits(ti), "torque, lane {l}, {opts:?}");
+                assert_eq!(bits(&batch.roll_j(l, &opts)), bits(roll_j), "wall torque, lane {l}, {opts:?}");
+                assert_eq!(bits(&batch.xi(l)), bits(&h.xi), "history, lane {l}, {opts:?}");
+                if matches!(rolling, RollingModel::Epsd { .. }) {
+                    assert_eq!(bits(&hist[l].roll), bits(&h.roll), "rolling history, lane {l}");
                 }
             }
         }

@@ -323,6 +323,16 @@ fn sphere_counts(bounds: &[usize]) -> Vec<Real> {
     bounds.windows(2).map(|w| (w[1] - w[0]) as Real).collect()
 }
 
+/// Adds contact `l`'s force and torque on its first sphere (of a pair, or the sphere of a wall
+/// contact) to that sphere's sums `a` (N, N·m); returns the force.
+#[inline(always)]
+fn add_first_side(a: &mut (Vec3, Vec3), batch: &PairBatch, l: usize) -> Vec3 {
+    let f = batch.force(l);
+    a.0 += f;
+    a.1 += batch.torque_i(l);
+    f
+}
+
 /// The first half of velocity Verlet for `bodies`: half kick of the velocity and the angular momentum,
 /// drift of the centre, and the rotation with its new ω. The rotations run four bodies of a kind
 /// (isotropic or not) at a time ([`Rotation4`]: the same bits as one at a time), so that their chains
@@ -1126,12 +1136,9 @@ impl DemWorld {
                 batch.evaluate(&opts, dt, hist);
                 for l in 0..batch.len() {
                     let (row, slot) = (batch.row[l] as usize, batch.slot[l] as usize);
-                    let f = Vec3::new(batch.f[0][l], batch.f[1][l], batch.f[2][l]);
-                    let a = &mut acc[row];
-                    a.0 += f;
-                    a.1 += Vec3::new(batch.ti[0][l], batch.ti[1][l], batch.ti[2][l]);
+                    let f = add_first_side(&mut acc[row], batch, l);
                     hist[slot].xi = batch.xi(l);
-                    out.set(slot, f, Vec3::new(batch.tj[0][l], batch.tj[1][l], batch.tj[2][l]));
+                    out.set(slot, f, batch.torque_j(l));
                 }
                 batch.clear();
             };
@@ -1199,10 +1206,7 @@ impl DemWorld {
                 batch.evaluate_given(&opts, dt, whist);
                 for l in 0..batch.len() {
                     let (row, slot) = (batch.row[l] as usize, batch.slot[l] as usize);
-                    let f = Vec3::new(batch.f[0][l], batch.f[1][l], batch.f[2][l]);
-                    let a = &mut acc[row];
-                    a.0 += f;
-                    a.1 += Vec3::new(batch.ti[0][l], batch.ti[1][l], batch.ti[2][l]);
+                    let f = add_first_side(&mut acc[row], batch, l);
                     let c = &mut wc[slot];
                     c.force = f;
                     c.wall_torque = batch.roll_j(l, &opts);
