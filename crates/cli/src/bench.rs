@@ -15,7 +15,8 @@ pub struct Args {
     #[arg(long)]
     threads: Option<usize>,
     /// One JSON line per case (case, threads, spheres, steps, sphere_steps_per_s, contacts_per_sphere,
-    /// wall_s, real_time_factor, peak_rss_bytes) instead of a table.
+    /// wall_s, real_time_factor, peak_rss_bytes, team_step_fraction, and with more than one thread
+    /// core_round_trip_ns, measured before and after the timed steps and averaged) instead of a table.
     #[arg(long)]
     json: bool,
     /// Timed steps (default: 50,000; box20k 10,000).
@@ -28,9 +29,47 @@ pub struct Args {
     /// other) on stderr.
     #[arg(long)]
     profile: bool,
+    /// Keep the thread team on every step: no timing of one thread against it now and then (by
+    /// default a world with more than one thread runs on one while that measures 5 % faster).
+    #[arg(long)]
+    fixed_threads: bool,
     /// Seed of the lattice jitter and the diameters.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+}
+
+/// Median time (ns) of a cache-line round trip between two threads (100,000 trips, in 100 chunks):
+/// 0.05–0.12 µs where a host keeps a machine's two vCPUs close, 0.4–0.6 µs where it places them far
+/// apart, which is when two DEM threads gain little over one (README, "Two threads and the host's two
+/// modes"). Reported with every benchmark of more than one thread, so that its figures say which.
+pub fn core_round_trip_ns() -> f64 {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    let flag = std::sync::Arc::new(AtomicU64::new(0));
+    let (chunks, per) = (100u64, 1000u64);
+    let n = chunks * per;
+    let other = flag.clone();
+    let echo = std::thread::spawn(move || {
+        for i in 0..n {
+            while other.load(Ordering::Acquire) != 2 * i + 1 {
+                std::hint::spin_loop();
+            }
+            other.store(2 * i + 2, Ordering::Release);
+        }
+    });
+    let mut times = Vec::with_capacity(chunks as usize);
+    for c in 0..chunks {
+        let t = Instant::now();
+        for i in c * per..(c + 1) * per {
+            flag.store(2 * i + 1, Ordering::Release);
+            while flag.load(Ordering::Acquire) != 2 * i + 2 {
+                std::hint::spin_loop();
+            }
+        }
+        times.push(t.elapsed().as_secs_f64() * 1e9 / per as f64);
+    }
+    let _ = echo.join();
+    times.sort_by(f64::total_cmp);
+    times[times.len() / 2]
 }
 
 /// Peak resident set size of this process (bytes), from /proc/self/status (VmHWM).
@@ -73,10 +112,11 @@ pub fn run(a: Args) -> Result<()> {
             bail!("--steps must be at least 1");
         }
         let mut w = case.build(a.seed);
+        w.set_adaptive_threads(!a.fixed_threads);
         let bar = ProgressBar::new(settle + timed);
         bar.set_style(ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} steps {eta}")?);
         bar.set_prefix(case.name());
-        let (wall, contacts) = pool.install(|| {
+        let (wall, contacts, team_steps, round_trip) = pool.install(|| {
             for k in 0..settle {
                 w.step();
                 if k % 1000 == 0 {
@@ -84,6 +124,8 @@ pub fn run(a: Args) -> Result<()> {
                 }
             }
             w.reset_timers();
+            let rt0 = (threads > 1).then(core_round_trip_ns);
+            let team0 = w.team_steps();
             let t0 = Instant::now();
             let mut contacts = 0.0;
             for k in 0..timed {
@@ -94,7 +136,9 @@ pub fn run(a: Args) -> Result<()> {
                     bar.set_position(settle + k);
                 }
             }
-            (t0.elapsed().as_secs_f64(), contacts)
+            let wall = t0.elapsed().as_secs_f64();
+            let rt = rt0.map(|a| 0.5 * (a + core_round_trip_ns()));
+            (wall, contacts, w.team_steps() - team0, rt)
         });
         bar.finish_and_clear();
         let n = w.sphere_count();
@@ -122,6 +166,8 @@ pub fn run(a: Args) -> Result<()> {
                     "case": case.name(), "threads": threads, "spheres": n, "steps": timed,
                     "sphere_steps_per_s": ssps, "contacts_per_sphere": cps, "wall_s": wall,
                     "real_time_factor": rtf, "peak_rss_bytes": rss,
+                    "team_step_fraction": team_steps as f64 / timed as f64,
+                    "core_round_trip_ns": round_trip,
                 })
             );
         } else {

@@ -111,6 +111,30 @@ fn bench_json_has_the_spec_fields() {
     }
     assert_eq!(v["spheres"], 600);
     assert_eq!(v["steps"], 200);
+    assert_eq!(v["team_step_fraction"], 0.0, "one thread: no team");
+    assert!(v["core_round_trip_ns"].is_null());
+    // Two threads with the team kept on: every timed step ran on the team, and the cores' round trip
+    // is measured.
+    let o = bin()
+        .args([
+            "bench",
+            "--case",
+            "box600",
+            "--threads",
+            "2",
+            "--settle",
+            "0",
+            "--steps",
+            "300",
+            "--json",
+            "--fixed-threads",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_str(String::from_utf8(o.stdout).unwrap().trim()).unwrap();
+    assert_eq!(v["team_step_fraction"], 1.0);
+    assert!(v["core_round_trip_ns"].as_f64().is_some_and(|x| x > 0.0 && x < 1e6), "{v}");
     let o = bin().args(["bench", "--case", "box601"]).output().unwrap();
     assert_ne!(o.status.code(), Some(0));
     assert!(String::from_utf8_lossy(&o.stderr).contains("unknown case `box601`"));

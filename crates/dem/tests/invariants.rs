@@ -206,6 +206,8 @@ fn thread_count_determinism_on_a_600_sphere_settling_box() {
             let mut w = BenchCase::Box600.build(7);
             // Split the work finely so that every thread count really partitions it differently.
             w.set_parallel_grain(37);
+            // The team on every step (no switching to one thread where that times faster).
+            w.set_adaptive_threads(false);
             for _ in 0..3_000 {
                 w.step();
             }

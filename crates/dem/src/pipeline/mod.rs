@@ -1,5 +1,6 @@
 //! Orchestration: the world, its step, and the observer through which results leave the engine.
 
+mod choice;
 mod observer;
 mod par;
 mod team;

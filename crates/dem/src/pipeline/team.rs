@@ -6,34 +6,74 @@
 //! on an epoch counter for a short while (≈ 0.5 ms) before yielding and then parking, so a phase
 //! starts within about a microsecond, and nothing burns CPU once the simulation stops stepping.
 //!
+//! The hand-off touches as few shared cache lines as it can: the job and its epoch share one line
+//! that only the caller writes, each worker reports done in a line of its own, and a worker is
+//! unparked only when it said it sleeps. (The first version kept a job mutex, the epoch and one shared
+//! done counter in one line, which every party wrote; a bare run of two threads cost 3.2 µs where the
+//! two vCPUs sit far apart, against 1.5–2.3 µs now, and ~1 µs either way where they sit close.)
+//!
 //! One of the engine's three pieces of `unsafe` (the others: the call of the batched contact law's AVX2
 //! copy in `contact::batch`, run only where the CPU has AVX2, and the transposed scatter of pair
 //! results in `pipeline::par`) is here: a job closure that borrows the caller's stack is
-//! handed to the workers with its lifetime erased. This is sound because [`Team::run`] does not
-//! return — and so the borrow does not end — until every worker has finished the job and signalled
-//! so, and the job slot is cleared before returning (the same argument as `std::thread::scope`).
+//! handed to the workers with its lifetime erased, through a cell that only the caller writes. This
+//! is sound because [`Team::run`] does not return — and so the borrow does not end — until every
+//! worker has finished the job and signalled so, and a worker reads the cell only between seeing a
+//! new epoch and signalling that epoch done (the same argument as `std::thread::scope`).
 
+use std::cell::UnsafeCell;
 use std::panic::{AssertUnwindSafe, catch_unwind};
-use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-type Job = &'static (dyn Fn(usize) + Sync);
+/// The job of one [`Team::run`], its lifetime erased (a raw pointer, so that it may dangle between
+/// runs without ever being dereferenced).
+type Job = *const (dyn Fn(usize) + Sync);
+
+/// A value alone in its cache lines (128 bytes: two lines, as the adjacent-line prefetcher pairs them),
+/// so that what one thread writes never shares a line with what another writes.
+#[repr(align(128))]
+pub(crate) struct Padded<T>(pub(crate) T);
+
+/// What the caller writes and the workers read: the job and its epoch in one line, so that a worker
+/// woken by the epoch finds the job in the same transfer.
+struct Control {
+    epoch: AtomicU64,
+    job: UnsafeCell<Job>,
+    quit: AtomicBool,
+}
+
+// SAFETY: `job` is written only by the caller in `Team::run` before it publishes a new epoch
+// (Release) and read by workers only after they observed that epoch (Acquire) and before they report
+// it done; the caller writes it again only after every worker reported the previous epoch done.
+#[allow(unsafe_code)]
+unsafe impl Sync for Control {}
+// SAFETY: the pointer is only a hand-off of a `Sync` closure between threads (see above).
+#[allow(unsafe_code)]
+unsafe impl Send for Control {}
 
 struct Shared {
-    job: Mutex<Option<Job>>,
-    epoch: AtomicU64,
-    done: AtomicUsize,
-    quit: AtomicBool,
-    panicked: AtomicBool,
+    ctl: Padded<Control>,
+    /// Per worker (index tid − 1): the last epoch it finished. Each in its own lines.
+    done: Box<[Padded<AtomicU64>]>,
+    /// Per worker: set while it sleeps (parked), so that the caller unparks only sleepers.
+    sleeping: Box<[Padded<AtomicBool>]>,
+    panicked: Padded<AtomicBool>,
 }
 
 /// A team of `size` threads: the caller plus `size − 1` workers.
+///
+/// One run costs the workers one cache-line transfer to learn of it (job and epoch share a line)
+/// and the caller one per worker to learn it is done (each worker's flag in its own line); nothing
+/// else is written by two threads. On a host whose two vCPUs sit far apart a transfer takes ~0.25 µs,
+/// so a lock or a shared counter in the hand-off would cost microseconds per phase.
 pub(crate) struct Team {
     shared: Arc<Shared>,
     handles: Vec<JoinHandle<()>>,
     size: usize,
+    /// The caller's copy of the current epoch.
+    epoch: std::cell::Cell<u64>,
 }
 
 const SPINS: u32 = 4096;
@@ -42,14 +82,19 @@ const YIELDS: u32 = 64;
 impl Team {
     /// Starts `size − 1` worker threads.
     pub(crate) fn new(size: usize) -> Self {
+        let size = size.max(1);
+        let workers = size - 1;
         let shared = Arc::new(Shared {
-            job: Mutex::new(None),
-            epoch: AtomicU64::new(0),
-            done: AtomicUsize::new(0),
-            quit: AtomicBool::new(false),
-            panicked: AtomicBool::new(false),
+            ctl: Padded(Control {
+                epoch: AtomicU64::new(0),
+                job: UnsafeCell::new(std::ptr::null::<fn(usize)>() as *const (dyn Fn(usize) + Sync)),
+                quit: AtomicBool::new(false),
+            }),
+            done: (0..workers).map(|_| Padded(AtomicU64::new(0))).collect(),
+            sleeping: (0..workers).map(|_| Padded(AtomicBool::new(false))).collect(),
+            panicked: Padded(AtomicBool::new(false)),
         });
-        let handles = (1..size.max(1))
+        let handles = (1..size)
             .map(|tid| {
                 let s = shared.clone();
                 std::thread::Builder::new()
@@ -58,7 +103,7 @@ impl Team {
                     .expect("cannot start a DEM worker thread")
             })
             .collect();
-        Self { shared, handles, size: size.max(1) }
+        Self { shared, handles, size, epoch: std::cell::Cell::new(0) }
     }
 
     /// Number of threads including the caller.
@@ -69,33 +114,41 @@ impl Team {
     /// Runs `job(tid)` for every `tid` in `0..size` (the caller runs `tid` 0) and returns when all are
     /// done. A panic in any of them is re-raised here.
     pub(crate) fn run(&self, job: &(dyn Fn(usize) + Sync)) {
+        let s = &*self.shared;
+        let e = self.epoch.get() + 1;
+        self.epoch.set(e);
         #[allow(unsafe_code)]
-        // SAFETY: see the module docs — the reference is only used by workers between the epoch bump
-        // below and their `done` increment, and this function waits for all `done` increments and
-        // clears the slot before the borrow of `job` ends.
-        let erased: Job = unsafe { std::mem::transmute::<&(dyn Fn(usize) + Sync), Job>(job) };
-        *self.shared.job.lock().expect("team job slot") = Some(erased);
-        self.shared.done.store(0, Ordering::Release);
-        self.shared.epoch.fetch_add(1, Ordering::AcqRel);
-        for h in &self.handles {
-            h.thread().unpark();
+        // SAFETY: every worker reported the previous epoch done (below, or none ran yet), so none reads
+        // `job` now; the pointer is dereferenced only by workers that observe epoch `e`, before they
+        // report it done, and this function does not return (ending the borrow of `job`) before all
+        // of them did. The erased lifetime is the same argument as `std::thread::scope`'s.
+        unsafe {
+            *s.ctl.0.job.get() =
+                std::mem::transmute::<&(dyn Fn(usize) + Sync), &'static (dyn Fn(usize) + Sync)>(job) as Job;
         }
-        let mine = catch_unwind(AssertUnwindSafe(|| job(0)));
-        let others = self.size - 1;
-        let mut spins = 0u32;
-        while self.shared.done.load(Ordering::Acquire) < others {
-            spins = spins.saturating_add(1);
-            if spins < SPINS {
-                std::hint::spin_loop();
-            } else {
-                std::thread::yield_now();
+        s.ctl.0.epoch.store(e, Ordering::SeqCst);
+        for (k, h) in self.handles.iter().enumerate() {
+            // SeqCst on both sides: a worker about to sleep either sees the new epoch or is seen here.
+            if s.sleeping[k].0.load(Ordering::SeqCst) {
+                h.thread().unpark();
             }
         }
-        *self.shared.job.lock().expect("team job slot") = None;
+        let mine = catch_unwind(AssertUnwindSafe(|| job(0)));
+        for d in s.done.iter() {
+            let mut spins = 0u32;
+            while d.0.load(Ordering::Acquire) != e {
+                spins = spins.saturating_add(1);
+                if spins < SPINS {
+                    std::hint::spin_loop();
+                } else {
+                    std::thread::yield_now();
+                }
+            }
+        }
         if let Err(p) = mine {
             std::panic::resume_unwind(p);
         }
-        if self.shared.panicked.swap(false, Ordering::AcqRel) {
+        if s.panicked.0.swap(false, Ordering::AcqRel) {
             panic!("a DEM worker thread panicked");
         }
     }
@@ -103,13 +156,11 @@ impl Team {
 
 fn worker(s: &Shared, tid: usize) {
     let mut seen = 0u64;
+    let ctl = &s.ctl.0;
     loop {
         let mut spins = 0u32;
         loop {
-            if s.quit.load(Ordering::Acquire) {
-                return;
-            }
-            let e = s.epoch.load(Ordering::Acquire);
+            let e = ctl.epoch.load(Ordering::Acquire);
             if e != seen {
                 seen = e;
                 break;
@@ -120,22 +171,33 @@ fn worker(s: &Shared, tid: usize) {
             } else if spins < SPINS + YIELDS {
                 std::thread::yield_now();
             } else {
-                std::thread::park_timeout(Duration::from_micros(500));
+                let sleeping = &s.sleeping[tid - 1].0;
+                sleeping.store(true, Ordering::SeqCst);
+                if ctl.epoch.load(Ordering::SeqCst) == seen {
+                    std::thread::park_timeout(Duration::from_micros(500));
+                }
+                sleeping.store(false, Ordering::Relaxed);
             }
         }
-        let job = *s.job.lock().expect("team job slot");
-        if let Some(j) = job
-            && catch_unwind(AssertUnwindSafe(|| j(tid))).is_err()
-        {
-            s.panicked.store(true, Ordering::Release);
+        if ctl.quit.load(Ordering::Acquire) {
+            return;
         }
-        s.done.fetch_add(1, Ordering::AcqRel);
+        #[allow(unsafe_code)]
+        // SAFETY: epoch `seen` was published after its job was written, and the caller keeps the job
+        // alive until this worker reports `seen` done (see `Team::run`).
+        let job: &(dyn Fn(usize) + Sync) = unsafe { &**ctl.job.get() };
+        if catch_unwind(AssertUnwindSafe(|| job(tid))).is_err() {
+            s.panicked.0.store(true, Ordering::Release);
+        }
+        s.done[tid - 1].0.store(seen, Ordering::Release);
     }
 }
 
 impl Drop for Team {
     fn drop(&mut self) {
-        self.shared.quit.store(true, Ordering::Release);
+        let s = &*self.shared;
+        s.ctl.0.quit.store(true, Ordering::Release);
+        s.ctl.0.epoch.store(self.epoch.get() + 1, Ordering::SeqCst);
         for h in &self.handles {
             h.thread().unpark();
         }
@@ -145,25 +207,28 @@ impl Drop for Team {
     }
 }
 
+/// One thread's part and, once run, its result.
+type Slot<P, R> = Mutex<(Option<P>, Option<R>)>;
+
 /// Applies `f` to every part, one part per team thread (serially when there is no team or one part),
 /// and returns the results in part order.
 pub(crate) fn map_parts<P: Send, R: Send>(team: Option<&Team>, parts: Vec<P>, f: impl Fn(P) -> R + Sync) -> Vec<R> {
     match team {
         Some(t) if parts.len() > 1 => {
             assert!(parts.len() <= t.size(), "more parts than threads");
-            let n = parts.len();
-            let slots: Vec<Mutex<Option<P>>> = parts.into_iter().map(|p| Mutex::new(Some(p))).collect();
-            let results: Vec<Mutex<Option<R>>> = (0..n).map(|_| Mutex::new(None)).collect();
+            // One slot per thread, each in its own lines: a part and its result cross between two
+            // cores once each.
+            let slots: Vec<Padded<Slot<P, R>>> =
+                parts.into_iter().map(|p| Padded(Mutex::new((Some(p), None)))).collect();
             t.run(&|tid| {
-                if tid < n {
-                    let p = slots[tid].lock().expect("part slot").take();
-                    if let Some(p) = p {
-                        let r = f(p);
-                        *results[tid].lock().expect("result slot") = Some(r);
+                if let Some(slot) = slots.get(tid) {
+                    let mut g = slot.0.lock().expect("part slot");
+                    if let Some(p) = g.0.take() {
+                        g.1 = Some(f(p));
                     }
                 }
             });
-            results.into_iter().map(|m| m.into_inner().expect("result slot").expect("every part ran")).collect()
+            slots.into_iter().map(|m| m.0.into_inner().expect("part slot").1.expect("every part ran")).collect()
         }
         _ => parts.into_iter().map(f).collect(),
     }
@@ -230,7 +295,7 @@ mod timing {
             x
         };
         let t = Team::new(2);
-        for w in [1000usize, 5000, 20000] {
+        for w in [0usize, 1000, 5000, 20000] {
             let iters = 20000;
             let t0 = std::time::Instant::now();
             let mut s = 0.0;

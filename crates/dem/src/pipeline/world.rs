@@ -10,6 +10,7 @@
 //! (C) sum forces per body in a fixed order and finish the integration — so results are bitwise
 //! identical for any number of threads.
 
+use super::choice::ThreadChoice;
 use super::observer::{ContactKind, ContactReport, Observer, StepView};
 use super::par::{TransposedWriter, chunks, shared_chunks, split_at_bounds};
 use super::team::{Team, map_parts, map_parts_timed};
@@ -318,6 +319,11 @@ impl PartBalance {
     }
 }
 
+/// The team, unless the step under way runs `alone` (borrows only the team field).
+fn active(team: &Option<Team>, alone: bool) -> Option<&Team> {
+    if alone { None } else { team.as_ref() }
+}
+
 /// The number of spheres in each part between consecutive sphere `bounds`.
 fn sphere_counts(bounds: &[usize]) -> Vec<Real> {
     bounds.windows(2).map(|w| (w[1] - w[0]) as Real).collect()
@@ -503,6 +509,10 @@ pub struct DemWorld {
     skin: Real,
     grain: usize,
     team: Option<Team>,
+    /// Whether the team or this thread alone runs the steps (timed now and then).
+    choice: ThreadChoice,
+    /// The choice for the step under way: run on this thread alone.
+    alone: bool,
     timers: StageTimers,
     /// Cached partitions (by sphere count, by pairs) and what they were computed for.
     parts_cache: [Vec<usize>; 2],
@@ -545,6 +555,8 @@ impl DemWorld {
             skin: 0.0,
             grain: 64,
             team: None,
+            choice: ThreadChoice::default(),
+            alone: false,
             timers: StageTimers::default(),
             parts_cache: [Vec::new(), Vec::new()],
             balance: [PartBalance::default(), PartBalance::default()],
@@ -552,6 +564,20 @@ impl DemWorld {
             needs_rebuild: true,
             stats: StepStats::default(),
         }
+    }
+
+    /// Whether a world stepped by more than one thread times, now and then, a few steps on one
+    /// thread against as many with the team and runs on one thread while that is at least 5 % faster
+    /// (default `true`; see `pipeline::choice`). The results are the same bits either way; only the
+    /// speed differs. `false` keeps the team on every step (the tests of the parallel path do).
+    pub fn set_adaptive_threads(&mut self, on: bool) {
+        self.choice.enabled = on;
+    }
+
+    /// Steps run by the thread team (the rest ran on the calling thread alone: one thread was chosen
+    /// as faster, or no team was asked for).
+    pub fn team_steps(&self) -> u64 {
+        self.choice.team_steps()
     }
 
     /// Simulated time (s).
@@ -807,6 +833,7 @@ impl DemWorld {
         let dt = self.params.time_step_s;
         let t_new = self.time + dt;
         self.ensure_team();
+        self.alone = self.team.is_some() && self.choice.serial_now();
         if self.skin <= 0.0 {
             let rmax = self.kin.iter().map(|s| s.r).fold(0.0, Real::max);
             self.skin = self.params.skin_m.unwrap_or(0.5 * rmax);
@@ -820,7 +847,7 @@ impl DemWorld {
             self.phase_a(0.0);
             self.rebuild();
             self.phase_b(0.0);
-            self.phase_c(0.0, false);
+            let _ = self.phase_c(0.0, false);
         }
         let t0 = Instant::now();
         for k in &mut self.kinematic {
@@ -835,7 +862,7 @@ impl DemWorld {
         let t2 = Instant::now();
         self.phase_b(dt);
         let t3 = Instant::now();
-        self.phase_c(dt, true);
+        let outside = self.phase_c(dt, true);
         let t4 = Instant::now();
         self.kin_loads = std::sync::OnceLock::new();
         self.load_ref.clear();
@@ -843,9 +870,14 @@ impl DemWorld {
         self.time = t_new;
         self.steps += 1;
         obs.after_step(&StepView { world: self });
-        self.remove_outside(obs);
+        if outside {
+            self.remove_outside(obs);
+        }
         self.run_factories(obs);
         let t5 = Instant::now();
+        if self.team.is_some() {
+            self.choice.record(self.alone, (t5 - t0).as_secs_f64());
+        }
         let tm = &mut self.timers;
         tm.integrate_s += (t1 - t0).as_secs_f64() + (t4 - t3).as_secs_f64();
         tm.first_half_s += (t1 - t0).as_secs_f64();
@@ -910,7 +942,7 @@ impl DemWorld {
         };
         let parts: Vec<_> = body_parts.into_iter().zip(kin_parts).zip(xr_parts).collect();
         let (max2, times): (Vec<Real>, Vec<Real>) =
-            map_parts_timed(self.team.as_ref(), parts, work).into_iter().unzip();
+            map_parts_timed(active(&self.team, self.alone), parts, work).into_iter().unzip();
         let max2 = max2.into_iter().fold(0.0, Real::max);
         self.record_part_times(false, &sphere_counts(&sphere_bounds), &times);
         if have_ref { max2 } else { Real::INFINITY }
@@ -1012,7 +1044,7 @@ impl DemWorld {
         let grid = CellGrid::new(&pos, 2.0 * rmax + self.skin);
         let ranges = chunks(pos.len(), self.grain, self.threads());
         let skin = self.skin;
-        let blocks = map_parts(self.team.as_ref(), ranges, |r| grid.rows(r, &pos, &radius, &body, skin));
+        let blocks = map_parts(active(&self.team, self.alone), ranges, |r| grid.rows(r, &pos, &radius, &body, skin));
         let list = NeighborList::assemble(blocks, &pos, self.nlist.builds + 1);
         self.pair_hist = list.transfer(&self.nlist, &self.pair_hist);
         self.nlist = list;
@@ -1043,7 +1075,7 @@ impl DemWorld {
         // and a caller alone here kept the other threads waiting); the parts join in sphere order.
         let (kin, skin) = (&self.kin, self.skin);
         let ranges = chunks(kin.len(), self.grain, self.threads());
-        let blocks = map_parts(self.team.as_ref(), ranges, |r| {
+        let blocks = map_parts(active(&self.team, self.alone), ranges, |r| {
             let (mut scratch, mut mesh_out, mut hits) = (Vec::new(), Vec::new(), Vec::new());
             let mut ends = Vec::with_capacity(r.len());
             let mut cand = Vec::new();
@@ -1320,7 +1352,7 @@ impl DemWorld {
         self.row_cost.resize(n, 1);
         let cost_parts = split_at_bounds(&mut self.row_cost, &sphere_bounds);
         let items: Vec<_> = ranges.into_iter().zip(out_parts).zip(hist_parts).zip(acc_parts).zip(cost_parts).collect();
-        let results = map_parts_timed(self.team.as_ref(), items, work);
+        let results = map_parts_timed(active(&self.team, self.alone), items, work);
         let mut pair_contacts = 0;
         let mut parts = Vec::with_capacity(results.len());
         let mut work = Vec::with_capacity(results.len());
@@ -1344,7 +1376,9 @@ impl DemWorld {
 
     /// Phase C: per-body force and torque sums in a fixed order, then the second half of the
     /// integration.
-    fn phase_c(&mut self, dt: Real, integrate: bool) {
+    /// Returns whether some body's centre lies outside the domain (if one is set) after the step: each
+    /// thread checks its own bodies, whose lines it holds, instead of the caller reading them all.
+    fn phase_c(&mut self, dt: Real, integrate: bool) -> bool {
         let verlet = self.params.integrator == Integrator::VelocityVerlet;
         let sphere_orientation = self.params.sphere_orientation;
         let g = self.gravity();
@@ -1354,7 +1388,9 @@ impl DemWorld {
         let nl = &self.nlist;
         let shares = &self.pair_shares;
         let acc = &self.sphere_acc;
+        let domain = self.params.domain;
         let work = |bodies: &mut [Body]| {
+            let mut outside = false;
             for b in bodies.iter_mut() {
                 let mut f = Vec3::zeros();
                 let mut t = Vec3::zeros();
@@ -1389,10 +1425,14 @@ impl DemWorld {
                 }
                 b.w = omega_of(b, &b.q, &l);
                 (b.v, b.l) = (v, l);
+                outside |= domain.is_some_and(|d| !d.contains(&b.x));
             }
+            outside
         };
-        let times: Vec<Real> = map_parts_timed(self.team.as_ref(), parts, work).into_iter().map(|r| r.1).collect();
+        let (outside, times): (Vec<bool>, Vec<Real>) =
+            map_parts_timed(active(&self.team, self.alone), parts, work).into_iter().unzip();
         self.record_part_times(false, &sphere_counts(&sphere_bounds), &times);
+        outside.into_iter().any(|o| o)
     }
 
     /// The bodies split into one contiguous part per thread: balanced by spheres plus listed pairs for
@@ -1457,7 +1497,12 @@ impl DemWorld {
 
     /// Threads of the current team (1 without one).
     fn threads(&self) -> usize {
-        self.team.as_ref().map_or(1, Team::size)
+        self.active_team().map_or(1, Team::size)
+    }
+
+    /// The team, unless this step runs on this thread alone.
+    fn active_team(&self) -> Option<&Team> {
+        active(&self.team, self.alone)
     }
 
     /// Makes the team match the thread count of the current rayon pool (the caller's choice, e.g.
@@ -1501,12 +1546,9 @@ impl DemWorld {
         removed
     }
 
+    /// Removes the bodies whose centre left the domain (phase C found some).
     fn remove_outside(&mut self, obs: &mut dyn Observer) {
         if let Some(domain) = self.params.domain {
-            // Nearly every step nothing has left: say so without building every body's state.
-            if self.bodies.iter().all(|b| domain.contains(&b.x)) {
-                return;
-            }
             let removed = self.remove_bodies_where(|s| !domain.contains(&s.position));
             if !removed.is_empty() {
                 obs.bodies_removed(self.time, &removed);
@@ -1627,6 +1669,7 @@ mod tests {
             pool.install(|| {
                 let mut w = BenchCase::Clump200.build(3);
                 w.set_parallel_grain(16);
+                w.set_adaptive_threads(false);
                 for k in 0..3_000u64 {
                     if skew {
                         let s = 0.15 + 0.7 * ((k * 37 % 100) as Real / 100.0);
@@ -1643,5 +1686,19 @@ mod tests {
         let one = run(1, false);
         assert_eq!(run(2, true), one);
         assert_eq!(run(2, false), one);
+        // Switching between one thread and the team mid-run (as the adaptive choice does) changes
+        // nothing either.
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+        let switched = pool.install(|| {
+            let mut w = BenchCase::Clump200.build(3);
+            w.set_parallel_grain(16);
+            for k in 0..3_000u64 {
+                w.choice.force((k / 7) % 3 == 1);
+                w.step();
+            }
+            assert!(w.team_steps() > 1500 && w.team_steps() < 2500, "{} team steps", w.team_steps());
+            w.state_hash()
+        });
+        assert_eq!(switched, one);
     }
 }
