@@ -1376,6 +1376,7 @@ impl DemWorld {
 
     /// Phase C: per-body force and torque sums in a fixed order, then the second half of the
     /// integration.
+    ///
     /// Returns whether some body's centre lies outside the domain (if one is set) after the step: each
     /// thread checks its own bodies, whose lines it holds, instead of the caller reading them all.
     fn phase_c(&mut self, dt: Real, integrate: bool) -> bool {
