@@ -207,7 +207,11 @@ def main(argv: list[str] | None = None) -> int:
                 note = busy_note(busy, other)
                 r["busy_cores_before"], r["other_cores_during"] = busy, other
                 ours_runs.append(r)
-                print(f"[{case_name} n={n} pair {p + 1}/{a.pairs}] ours {r['sphere_steps_per_s'] / 1e6:.3f} M{note}",
+                rt = r.get("core_round_trip_ns")
+                # The two cores' cache-line round trip (ours measures it with more than one thread):
+                # ~0.1 µs where the host keeps the vCPUs close, 0.4-0.6 µs where it places them far apart.
+                rt_note = f" (core round trip {rt:.0f} ns)" if isinstance(rt, (int, float)) else ""
+                print(f"[{case_name} n={n} pair {p + 1}/{a.pairs}] ours {r['sphere_steps_per_s'] / 1e6:.3f} M{rt_note}{note}",
                       file=sys.stderr, flush=True)
             if do_peer:
                 busy = busy_cores()
