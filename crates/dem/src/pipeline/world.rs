@@ -413,7 +413,7 @@ struct WallStore {
     parts: Vec<WallPart>,
 }
 
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Default)]
 struct WallPart {
     /// First sphere of the part.
     first: usize,
@@ -494,6 +494,10 @@ pub struct DemWorld {
     /// balances the contact phase between threads.
     row_cost: Vec<u32>,
     wall_contacts: WallStore,
+    /// The wall-contact parts of the step before last, whose buffers phase B's part k refills (they
+    /// were allocated on the thread that runs part k, so no buffer is freed on another thread than the
+    /// one that made it, which in glibc's per-thread arenas moves their bookkeeping between cores).
+    wall_spare: Vec<WallPart>,
     /// Loads on the kinematic bodies from the last step's wall contacts, summed in sphere order on
     /// first request (most steps of a run never ask, and the sum reads every thread's contacts).
     kin_loads: std::sync::OnceLock<Vec<(Vec3, Vec3)>>,
@@ -547,6 +551,7 @@ impl DemWorld {
             sphere_acc: Vec::new(),
             row_cost: Vec::new(),
             wall_contacts: WallStore::default(),
+            wall_spare: Vec::new(),
             kin_loads: std::sync::OnceLock::new(),
             load_ref: Vec::new(),
             wall_cand_start: vec![0],
@@ -1151,10 +1156,13 @@ impl DemWorld {
         let cand_start = &self.wall_cand_start;
         let cand = &self.wall_cand;
         type Part<'p> = (
-            (((std::ops::Range<usize>, PairSink<'p>), &'p mut [ContactHistory]), &'p mut [(Vec3, Vec3)]),
-            &'p mut [u32],
+            (
+                (((std::ops::Range<usize>, PairSink<'p>), &'p mut [ContactHistory]), &'p mut [(Vec3, Vec3)]),
+                &'p mut [u32],
+            ),
+            WallPart,
         );
-        let work = |((((range, mut out), hist), acc), cost): Part<'_>| {
+        let work = |(((((range, mut out), hist), acc), cost), spare): Part<'_>| {
             let base = nl.row_start[range.start] as usize;
             let mut pair_contacts = 0usize;
             // The touching pairs go through the batched law (`contact::batch`) in list order; each
@@ -1220,11 +1228,14 @@ impl DemWorld {
             flush(&mut batch, &mut out, hist, acc);
             // Walls, sphere by sphere: each contact found, its history carried, then its law run in
             // the same batches (the geometry given), and forces summed per sphere in the order found.
-            let mut start = Vec::with_capacity(range.len() + 1);
+            let WallPart { mut start, contacts: mut wc, .. } = spare;
+            start.clear();
+            start.reserve(range.len() + 1);
             start.push(0u32);
             // Sized from last step's count in this range: no regrowth in the common case.
             let expect = old_store.count_in(range.clone());
-            let mut wc: Vec<WallContact> = Vec::with_capacity(expect + expect / 4 + 4);
+            wc.clear();
+            wc.reserve(expect + expect / 4 + 4);
             let mut hits = Vec::new();
             let mut scratch = Vec::new();
             let mut mesh_out = Vec::new();
@@ -1351,7 +1362,10 @@ impl DemWorld {
         let acc_parts = split_at_bounds(&mut self.sphere_acc, &sphere_bounds);
         self.row_cost.resize(n, 1);
         let cost_parts = split_at_bounds(&mut self.row_cost, &sphere_bounds);
-        let items: Vec<_> = ranges.into_iter().zip(out_parts).zip(hist_parts).zip(acc_parts).zip(cost_parts).collect();
+        let mut spares = std::mem::take(&mut self.wall_spare);
+        spares.resize_with(ranges.len(), WallPart::default);
+        let items: Vec<_> =
+            ranges.into_iter().zip(out_parts).zip(hist_parts).zip(acc_parts).zip(cost_parts).zip(spares).collect();
         let results = map_parts_timed(active(&self.team, self.alone), items, work);
         let mut pair_contacts = 0;
         let mut parts = Vec::with_capacity(results.len());
@@ -1364,7 +1378,7 @@ impl DemWorld {
             times.push(t);
         }
         self.record_part_times(true, &work, &times);
-        self.wall_contacts = WallStore { parts };
+        self.wall_spare = std::mem::replace(&mut self.wall_contacts, WallStore { parts }).parts;
         self.stats = StepStats {
             listed_pairs: self.nlist.len(),
             pair_contacts,
