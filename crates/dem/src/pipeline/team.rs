@@ -34,7 +34,7 @@ type Job = *const (dyn Fn(usize) + Sync);
 /// A value alone in its cache lines (128 bytes: two lines, as the adjacent-line prefetcher pairs them),
 /// so that what one thread writes never shares a line with what another writes.
 #[repr(align(128))]
-pub(crate) struct Padded<T>(pub(crate) T);
+struct Padded<T>(T);
 
 /// What the caller writes and the workers read: the job and its epoch in one line, so that a worker
 /// woken by the epoch finds the job in the same transfer.

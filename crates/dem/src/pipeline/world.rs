@@ -1510,14 +1510,9 @@ impl DemWorld {
             .collect()
     }
 
-    /// Threads of the current team (1 without one).
+    /// Threads of the current team (1 without one, or while the step runs alone).
     fn threads(&self) -> usize {
-        self.active_team().map_or(1, Team::size)
-    }
-
-    /// The team, unless this step runs on this thread alone.
-    fn active_team(&self) -> Option<&Team> {
-        active(&self.team, self.alone)
+        active(&self.team, self.alone).map_or(1, Team::size)
     }
 
     /// Makes the team match the thread count of the current rayon pool (the caller's choice, e.g.
