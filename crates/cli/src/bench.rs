@@ -8,7 +8,8 @@ use std::time::Instant;
 /// Arguments of `canetwin bench`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Case: box600, clump200 or box20k; repeat for several. Default: all.
+    /// Case: box600, clump200 or box20k; repeat for several. Default: all (with `--spheres`, the sphere
+    /// case at each size).
     #[arg(long = "case")]
     cases: Vec<String>,
     /// Worker threads (rayon); default: all cores.
@@ -36,6 +37,67 @@ pub struct Args {
     /// Seed of the lattice jitter and the diameters.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Run the sphere case at these sizes instead (comma-separated or repeated; 100–1,000,000): box600's
+    /// bed in a box whose floor grows with N, as box20k's (600 is box600, 20,000 box20k). For the
+    /// scaling with N; with `--case box600` or `box20k` only.
+    #[arg(long, value_delimiter = ',')]
+    spheres: Vec<usize>,
+    /// Also plot the sphere case's runs (sphere-steps per second against sphere count) to this SVG file
+    /// and a PNG beside it: with `--spheres`, the scaling with N, and where 600 is among the sizes the
+    /// spec's bound for the larger ones (box600's cost per sphere-step + 20 %).
+    #[arg(long)]
+    plot: Option<std::path::PathBuf>,
+}
+
+/// What one benchmark run builds: a standard case, or the sphere case at another size.
+#[derive(Clone, Copy)]
+enum Run {
+    Case(BenchCase),
+    Spheres(usize),
+}
+
+impl Run {
+    fn case(self) -> BenchCase {
+        match self {
+            Run::Case(c) => c,
+            Run::Spheres(600) => BenchCase::Box600,
+            Run::Spheres(_) => BenchCase::Box20k,
+        }
+    }
+
+    fn build(self, seed: u64) -> canetwin_dem::DemWorld {
+        match self {
+            Run::Case(c) => c.build(seed),
+            Run::Spheres(n) => BenchCase::build_spheres(n, seed),
+        }
+    }
+}
+
+/// The runs the arguments ask for, in order: each case, or with `--spheres` each size.
+fn runs(a: &Args) -> Result<Vec<Run>> {
+    let cases: Vec<BenchCase> = a
+        .cases
+        .iter()
+        .map(|n| {
+            BenchCase::from_name(n)
+                .ok_or_else(|| anyhow::anyhow!("unknown case `{n}` (known: box600, clump200, box20k)"))
+        })
+        .collect::<Result<_>>()?;
+    if a.spheres.is_empty() {
+        return Ok(if cases.is_empty() {
+            BenchCase::ALL.iter().map(|&c| Run::Case(c)).collect()
+        } else {
+            cases.into_iter().map(Run::Case).collect()
+        });
+    }
+    if let Some(c) = cases.iter().find(|c| **c == BenchCase::Clump200) {
+        bail!("--spheres sizes the sphere case (box600, box20k), not `{}`", c.name());
+    }
+    let (lo, hi) = (BenchCase::MIN_SPHERES, BenchCase::MAX_SPHERES);
+    if let Some(n) = a.spheres.iter().find(|n| !(lo..=hi).contains(*n)) {
+        bail!("--spheres {n}: the sphere case takes {lo} to {hi} spheres");
+    }
+    Ok(a.spheres.iter().map(|&n| Run::Spheres(n)).collect())
 }
 
 /// Median time (ns) of a cache-line round trip between two threads (100,000 trips, in 100 chunks):
@@ -82,17 +144,14 @@ pub fn peak_rss_bytes() -> Option<u64> {
 
 /// Runs the verb.
 pub fn run(a: Args) -> Result<()> {
-    let cases: Vec<BenchCase> = if a.cases.is_empty() {
-        BenchCase::ALL.to_vec()
-    } else {
-        a.cases
-            .iter()
-            .map(|n| {
-                BenchCase::from_name(n)
-                    .ok_or_else(|| anyhow::anyhow!("unknown case `{n}` (known: box600, clump200, box20k)"))
-            })
-            .collect::<Result<_>>()?
-    };
+    let runs = runs(&a)?;
+    if let Some(path) = &a.plot {
+        // Checked before minutes of benchmarking, not after.
+        let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
+        if !dir.is_dir() {
+            bail!("--plot {}: no directory {}", path.display(), dir.display());
+        }
+    }
     let threads = a.threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
     if threads == 0 {
         bail!("--threads must be at least 1");
@@ -104,14 +163,19 @@ pub fn run(a: Args) -> Result<()> {
             "case", "threads", "spheres", "steps", "sphere-steps/s", "contacts", "wall_s", "rt"
         );
     }
-    for case in cases {
+    let mut measured: Vec<(usize, f64)> = Vec::new();
+    for run in runs {
+        // Each run's own peak: "5" resets the process's peak RSS (VmHWM) to its current RSS (Linux
+        // 4.0 on; elsewhere the peak stays the process's so far).
+        let _ = std::fs::write("/proc/self/clear_refs", "5");
+        let case = run.case();
         let (settle0, timed0) = case.default_steps();
         let settle = a.settle.unwrap_or(settle0);
         let timed = a.steps.unwrap_or(timed0);
         if timed == 0 {
             bail!("--steps must be at least 1");
         }
-        let mut w = case.build(a.seed);
+        let mut w = run.build(a.seed);
         w.set_adaptive_threads(!a.fixed_threads);
         let bar = ProgressBar::new(settle + timed);
         bar.set_style(ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} steps {eta}")?);
@@ -146,6 +210,9 @@ pub fn run(a: Args) -> Result<()> {
         let cps = contacts / (timed as f64 * n as f64);
         let rtf = timed as f64 * w.params.time_step_s / wall;
         let rss = peak_rss_bytes();
+        if case != BenchCase::Clump200 {
+            measured.push((n, ssps));
+        }
         if a.profile {
             let t = w.timers();
             let per = |x: f64| x / t.steps as f64 * 1e6;
@@ -184,5 +251,39 @@ pub fn run(a: Args) -> Result<()> {
             );
         }
     }
+    if let Some(path) = &a.plot {
+        canetwin_plot::write_svg(&scaling_chart(&measured, threads), path)?;
+        canetwin_plot::write_png(&scaling_chart(&measured, threads), &path.with_extension("png"))?;
+    }
     Ok(())
+}
+
+/// The runs' speed (M sphere-steps/s) against their sphere count, and the bound for "cost per
+/// sphere-step within 20 % of box600's" where a 600-sphere run is among them.
+fn scaling_chart(runs: &[(usize, f64)], threads: usize) -> canetwin_plot::Chart {
+    use canetwin_plot::{Chart, Series, SeriesKind};
+    let mut pts: Vec<(f64, f64)> = runs.iter().map(|&(n, r)| (n as f64, r / 1e6)).collect();
+    pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut c = Chart::new(
+        format!("DEM speed against size, {threads} thread{}", if threads == 1 { "" } else { "s" }),
+        "spheres",
+        "million sphere-steps per second",
+    );
+    let x_max = pts.last().map_or(1.0, |p| p.0);
+    if let Some(&(_, r600)) = pts.iter().find(|p| p.0 == 600.0) {
+        let bound = r600 / 1.2;
+        c.series.push(
+            Series::new(
+                "box600's cost + 20 % (the spec's bound)",
+                SeriesKind::Line,
+                vec![(0.0, bound), (x_max, bound)],
+            )
+            .with_color((150, 150, 150)),
+        );
+    }
+    c.series.push(Series::new("canetwin", SeriesKind::LinePoints, pts));
+    let y_max = c.series.iter().flat_map(|s| s.points.iter().map(|p| p.1)).fold(0.0, f64::max);
+    c.x_range = Some((0.0, x_max * 1.05));
+    c.y_range = Some((0.0, y_max * 1.1));
+    c
 }

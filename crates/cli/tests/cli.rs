@@ -142,6 +142,41 @@ fn bench_json_has_the_spec_fields() {
     assert_ne!(o.status.code(), Some(0));
 }
 
+/// `bench --spheres`: the sphere case at each size asked for, one JSON line each, in order; sizes
+/// outside the range and `clump200` are refused with a message, not a panic.
+#[test]
+fn bench_runs_the_sphere_case_at_the_sizes_asked_for() {
+    let dir = tmp("bench_spheres");
+    let plot = dir.join("scaling.svg");
+    let o = bin()
+        .args(["bench", "--spheres", "150,1000", "--spheres", "600", "--threads", "1", "--settle", "0"])
+        .args(["--steps", "20", "--json", "--plot"])
+        .arg(&plot)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let lines: Vec<serde_json::Value> =
+        String::from_utf8(o.stdout).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let sizes: Vec<u64> = lines.iter().map(|v| v["spheres"].as_u64().unwrap()).collect();
+    assert_eq!(sizes, [150, 1000, 600]);
+    assert_eq!(lines[2]["case"], "box600");
+    assert!(lines.iter().all(|v| v["steps"] == 20 && v["sphere_steps_per_s"].as_f64().unwrap() > 0.0));
+    let svg = std::fs::read_to_string(&plot).unwrap();
+    assert!(svg.contains("<svg") && svg.contains("20 %"), "the plot and its box600 bound");
+    assert!(plot.with_extension("png").is_file());
+    for (args, msg) in [
+        (&["--spheres", "99"][..], "--spheres 99: the sphere case takes 100 to 1000000 spheres"),
+        (&["--spheres", "2000000"][..], "--spheres 2000000"),
+        (&["--case", "clump200", "--spheres", "500"][..], "not `clump200`"),
+        (&["--spheres", "500", "--plot", "/nonexistent/dir/s.svg"][..], "no directory /nonexistent/dir"),
+    ] {
+        let o = bin().arg("bench").args(args).output().unwrap();
+        assert_eq!(o.status.code(), Some(1), "{args:?}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(msg) && !err.contains("panicked"), "{args:?}: {err}");
+    }
+}
+
 /// `canetwin twin` on the drive alone (fidelity `empty`, fast): a trial folder that reads back, the
 /// summary's keys, drive.svg; a replayed profile gives profile.csv and its gaps in the summary.
 #[test]

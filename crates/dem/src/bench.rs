@@ -51,10 +51,56 @@ impl BenchCase {
 
     /// Builds the world of the case with the given seed (lattice jitter and diameters).
     pub fn build(self, seed: u64) -> DemWorld {
-        let (lx, ly, lz) = match self {
-            BenchCase::Box600 | BenchCase::Clump200 => (0.4, 0.3, 0.3),
-            BenchCase::Box20k => (2.309, 1.732, 0.3),
-        };
+        match self {
+            BenchCase::Box600 => Self::build_spheres(600, seed),
+            BenchCase::Box20k => Self::build_spheres(20_000, seed),
+            BenchCase::Clump200 => self.build_in((0.4, 0.3, 0.3), 200, seed),
+        }
+    }
+
+    /// The box of the sphere cases for `n` spheres (m): 0.3 m high, its floor 4:3 and 2e-4 m² per
+    /// sphere (box600's), so that the settled bed keeps box600's height (about five layers); each side
+    /// rounded to the millimetre. 600 spheres give box600's 0.4 × 0.3 m, 20,000 box20k's 2.309 × 1.732 m.
+    pub fn box_for_spheres(n: usize) -> (Real, Real, Real) {
+        let lx = (n as Real * 2e-4 * 4.0 / 3.0).sqrt();
+        let mm = |x: Real| (x * 1000.0).round() / 1000.0;
+        (mm(lx), mm(0.75 * lx), 0.3)
+    }
+
+    /// Smallest number of spheres [`BenchCase::build_spheres`] accepts (fewer would not fit the lattice
+    /// below the lid: the floor's rows round down).
+    pub const MIN_SPHERES: usize = 100;
+
+    /// Largest number of spheres [`BenchCase::build_spheres`] accepts (its world needs about 1 KB a
+    /// sphere).
+    pub const MAX_SPHERES: usize = 1_000_000;
+
+    /// Layers of the starting lattice for `n` spheres in the box of [`BenchCase::box_for_spheres`].
+    pub fn lattice_layers(n: usize) -> usize {
+        let (lx, ly, _) = Self::box_for_spheres(n);
+        let per_layer = ((lx / 0.032_f64).floor() as usize) * ((ly / 0.032_f64).floor() as usize);
+        n.div_ceil(per_layer.max(1))
+    }
+
+    /// The sphere case (box600, box20k) at any size: `n` spheres on the same 32-mm lattice in the box
+    /// of [`BenchCase::box_for_spheres`], with the same materials, walls and seed use. `n = 600` is
+    /// box600 and `n = 20,000` box20k, bit for bit. For the benchmark's scaling with N.
+    ///
+    /// # Panics
+    /// If `n` is outside [`BenchCase::MIN_SPHERES`]`..=`[`BenchCase::MAX_SPHERES`] (the CLI checks
+    /// before).
+    pub fn build_spheres(n: usize, seed: u64) -> DemWorld {
+        assert!(
+            (Self::MIN_SPHERES..=Self::MAX_SPHERES).contains(&n),
+            "sphere count {n} outside {}..={}",
+            Self::MIN_SPHERES,
+            Self::MAX_SPHERES
+        );
+        let case = if n == 600 { BenchCase::Box600 } else { BenchCase::Box20k };
+        case.build_in(Self::box_for_spheres(n), n, seed)
+    }
+
+    fn build_in(self, (lx, ly, lz): (Real, Real, Real), n: usize, seed: u64) -> DemWorld {
         let mut mats = MaterialTable::new();
         let m = mats.add(Material::from_youngs(3.0e7, 0.344, 1000.0));
         mats.set_pair(m, m, PairParams { restitution: 0.668, static_friction: 0.352, rolling_friction: 0.0 });
@@ -85,7 +131,6 @@ impl BenchCase {
         };
         match self {
             BenchCase::Box600 | BenchCase::Box20k => {
-                let n = if self == BenchCase::Box600 { 600 } else { 20_000 };
                 let (nx, ny) = ((lx / 0.032_f64).floor() as usize, (ly / 0.032_f64).floor() as usize);
                 for s in 0..n {
                     let (i, j, k) = (s % nx, (s / nx) % ny, s / (nx * ny));
@@ -109,7 +154,7 @@ impl BenchCase {
                 // bounding radius (25 mm) from the walls: LIGGGHTS inserts a multisphere body only
                 // there, and the peer (`tools/bench/liggghts/in.clump`) starts from this lattice too.
                 let (nx, ny) = (7usize, 8usize);
-                for s in 0..200 {
+                for s in 0..n {
                     let (i, j, k) = (s % nx, (s / nx) % ny, s / (nx * ny));
                     let p = Vec3::new(0.0275 + 0.055 * i as Real, 0.026 + 0.032 * j as Real, 0.026 + 0.032 * k as Real)
                         + jit(&mut rng);
@@ -125,5 +170,41 @@ impl BenchCase {
             }
         }
         w
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_scaled_box_passes_through_box600_and_box20k() {
+        assert_eq!(BenchCase::box_for_spheres(600), (0.4, 0.3, 0.3));
+        assert_eq!(BenchCase::box_for_spheres(20_000), (2.309, 1.732, 0.3));
+        // Floor area per sphere stays box600's within the millimetre rounding.
+        for n in [1_000, 5_000, 100_000] {
+            let (lx, ly, _) = BenchCase::box_for_spheres(n);
+            assert!((lx * ly / n as Real / 2e-4 - 1.0).abs() < 0.02, "{n}: {lx} x {ly}");
+        }
+    }
+
+    #[test]
+    fn every_allowed_size_starts_below_the_lid() {
+        // Nine layers of the 32-mm lattice fit under the 0.3-m lid (top centre 0.272 m, r ≤ 15.9 mm).
+        let sizes = (BenchCase::MIN_SPHERES..=30_000).chain((30_000..=BenchCase::MAX_SPHERES).step_by(997));
+        for n in sizes.chain([BenchCase::MAX_SPHERES]) {
+            let layers = BenchCase::lattice_layers(n);
+            assert!((1..=9).contains(&layers), "{n} spheres: {layers} layers");
+        }
+    }
+
+    #[test]
+    fn a_scaled_box_has_the_spheres_asked_for() {
+        for n in [BenchCase::MIN_SPHERES, 1_234] {
+            let w = BenchCase::build_spheres(n, 3);
+            assert_eq!(w.sphere_count(), n);
+            assert_eq!(w.body_count(), n);
+        }
+        assert_eq!(BenchCase::Clump200.build(1).body_count(), 200);
     }
 }
