@@ -252,8 +252,9 @@ pub fn run(a: Args) -> Result<()> {
         }
     }
     if let Some(path) = &a.plot {
-        canetwin_plot::write_svg(&scaling_chart(&measured, threads), path)?;
-        canetwin_plot::write_png(&scaling_chart(&measured, threads), &path.with_extension("png"))?;
+        let chart = scaling_chart(&measured, threads);
+        canetwin_plot::write_svg(&chart, path)?;
+        canetwin_plot::write_png(&chart, &path.with_extension("png"))?;
     }
     Ok(())
 }

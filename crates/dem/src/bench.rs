@@ -71,15 +71,15 @@ impl BenchCase {
     /// below the lid: the floor's rows round down).
     pub const MIN_SPHERES: usize = 100;
 
-    /// Largest number of spheres [`BenchCase::build_spheres`] accepts (its world needs about 1 KB a
-    /// sphere).
+    /// Largest number of spheres [`BenchCase::build_spheres`] accepts (its world needs about 3.5 KB a
+    /// sphere, measured: 3.5 GB at the limit).
     pub const MAX_SPHERES: usize = 1_000_000;
 
     /// Layers of the starting lattice for `n` spheres in the box of [`BenchCase::box_for_spheres`].
     pub fn lattice_layers(n: usize) -> usize {
         let (lx, ly, _) = Self::box_for_spheres(n);
-        let per_layer = ((lx / 0.032_f64).floor() as usize) * ((ly / 0.032_f64).floor() as usize);
-        n.div_ceil(per_layer.max(1))
+        let (nx, ny) = lattice_rows(lx, ly);
+        n.div_ceil((nx * ny).max(1))
     }
 
     /// The sphere case (box600, box20k) at any size: `n` spheres on the same 32-mm lattice in the box
@@ -96,8 +96,8 @@ impl BenchCase {
             Self::MIN_SPHERES,
             Self::MAX_SPHERES
         );
-        let case = if n == 600 { BenchCase::Box600 } else { BenchCase::Box20k };
-        case.build_in(Self::box_for_spheres(n), n, seed)
+        // (Box600 and Box20k build alike: the size decides.)
+        BenchCase::Box20k.build_in(Self::box_for_spheres(n), n, seed)
     }
 
     fn build_in(self, (lx, ly, lz): (Real, Real, Real), n: usize, seed: u64) -> DemWorld {
@@ -131,7 +131,7 @@ impl BenchCase {
         };
         match self {
             BenchCase::Box600 | BenchCase::Box20k => {
-                let (nx, ny) = ((lx / 0.032_f64).floor() as usize, (ly / 0.032_f64).floor() as usize);
+                let (nx, ny) = lattice_rows(lx, ly);
                 for s in 0..n {
                     let (i, j, k) = (s % nx, (s / nx) % ny, s / (nx * ny));
                     let d: Real = rng.random_range(0.025..0.030);
@@ -171,6 +171,11 @@ impl BenchCase {
         }
         w
     }
+}
+
+/// Sites of the sphere cases' 32-mm starting lattice along x and y in a floor of `lx` × `ly` (m).
+fn lattice_rows(lx: Real, ly: Real) -> (usize, usize) {
+    ((lx / 0.032_f64).floor() as usize, (ly / 0.032_f64).floor() as usize)
 }
 
 #[cfg(test)]
