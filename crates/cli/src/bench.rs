@@ -75,7 +75,7 @@ impl Run {
 
 /// The runs the arguments ask for, in order: each case, or with `--spheres` each size.
 fn runs(a: &Args) -> Result<Vec<Run>> {
-    let cases: Vec<BenchCase> = a
+    let mut cases: Vec<BenchCase> = a
         .cases
         .iter()
         .map(|n| {
@@ -84,11 +84,10 @@ fn runs(a: &Args) -> Result<Vec<Run>> {
         })
         .collect::<Result<_>>()?;
     if a.spheres.is_empty() {
-        return Ok(if cases.is_empty() {
-            BenchCase::ALL.iter().map(|&c| Run::Case(c)).collect()
-        } else {
-            cases.into_iter().map(Run::Case).collect()
-        });
+        if cases.is_empty() {
+            cases = BenchCase::ALL.to_vec();
+        }
+        return Ok(cases.into_iter().map(Run::Case).collect());
     }
     if let Some(c) = cases.iter().find(|c| **c == BenchCase::Clump200) {
         bail!("--spheres sizes the sphere case (box600, box20k), not `{}`", c.name());

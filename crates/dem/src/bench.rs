@@ -54,7 +54,8 @@ impl BenchCase {
         match self {
             BenchCase::Box600 => Self::build_spheres(600, seed),
             BenchCase::Box20k => Self::build_spheres(20_000, seed),
-            BenchCase::Clump200 => self.build_in((0.4, 0.3, 0.3), 200, seed),
+            // box600's box.
+            BenchCase::Clump200 => self.build_in(Self::box_for_spheres(600), 200, seed),
         }
     }
 
