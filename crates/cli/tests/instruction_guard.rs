@@ -23,6 +23,10 @@
 //! integrated (`SimParams::sphere_orientation`). Then 716 / 755 / 938: the contact law's options as
 //! constants of its compiled copies, its rare cases (rescaled, sliding, capped) out of the common
 //! lane loop, the walls' contacts through the batched law, a plane's contact without a call.
+//! Since 2026-12-24: 729 / 765 / 977, the second sphere's shares summed directly in phase B (a
+//! read-modify-write of its sum per touching pair instead of a store, and phase C's zeroing of it),
+//! which costs 2–4 % more instructions but spares the per-pair share array's memory traffic: 1.31× the
+//! speed at 20,000 spheres, 1.05× at 600 (in one process, alternating blocks).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -78,12 +82,12 @@ fn bench_case(case: &str, recorded: f64) {
 
 #[test]
 fn box600_instructions_per_sphere_step_stay_bounded() {
-    bench_case("box600", 716.0);
+    bench_case("box600", 729.0);
 }
 
 #[test]
 fn clump200_instructions_per_sphere_step_stay_bounded() {
-    bench_case("clump200", 755.0);
+    bench_case("clump200", 765.0);
 }
 
 /// The whole seed-filling device (meshed rake bars on the moving chain, box planes, counter): 120 billets
@@ -119,6 +123,6 @@ fn fill_instructions_per_sphere_step_stay_bounded() {
     assert_eq!(sb["billets_thrown"], 0, "the guard case changed: {sb}");
     // About 5,000 steps of 40 µs (20 % of the Rayleigh time) with 360 spheres.
     let steps = sb["steps"].as_u64().unwrap() - sa["steps"].as_u64().unwrap();
-    check("fill (chain running)", (b - a) as f64 / (steps as f64 * 360.0), 938.0);
+    check("fill (chain running)", (b - a) as f64 / (steps as f64 * 360.0), 977.0);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -56,8 +56,10 @@ impl StepView<'_> {
         self.world
     }
 
-    /// Every active contact (sphere pairs first, in list order, then wall contacts by sphere).
-    pub fn contacts(&self) -> Vec<ContactReport> {
+    /// Every active contact (sphere pairs first, in list order, then wall contacts by sphere), or
+    /// `None` unless the world keeps them ([`DemWorld::set_contact_reports`](super::DemWorld::set_contact_reports)
+    /// before the step).
+    pub fn contacts(&self) -> Option<Vec<ContactReport>> {
         self.world.contact_reports()
     }
 

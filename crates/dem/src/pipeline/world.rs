@@ -199,7 +199,9 @@ struct SphereKin {
 }
 
 /// A pair's share for its second sphere, kept in the transposed order of the list (phase C reads the
-/// shares of one sphere contiguously); zero for a pair not touching.
+/// shares of one sphere contiguously). Written only for the second spheres [`ShareRoute`] sends
+/// through the array (and for every pair while contact reports are on); zero otherwise, and zero
+/// again once phase C has summed it.
 #[derive(Clone, Copy, Debug, Default)]
 struct JShare {
     /// Force on the first sphere (N); the second gets its negative.
@@ -208,19 +210,37 @@ struct JShare {
     tj: Vec3,
 }
 
-/// One thread's part of the pair results in phase B: the pairs' contact flags in list order and their
-/// second-sphere shares, written at their transposed positions.
+/// One thread's part of the pair results in phase B: the pairs' contact flags in list order, and
+/// their second-sphere shares, either summed directly per second sphere (`jacc`, the part's own
+/// spheres) or written at the pairs' transposed positions (see [`ShareRoute`]).
 struct PairSink<'p> {
     active: &'p mut [bool],
     shares: TransposedWriter<'p, JShare>,
+    /// The part's spheres' sums of their shares as second sphere: `jacc[j - first]`.
+    jacc: &'p mut [(Vec3, Vec3)],
+    /// The part's first sphere.
+    first: usize,
+    /// Second spheres in `first..direct_from` or from `first + jacc.len()` on take their shares
+    /// through the array; those in between directly.
+    direct_from: usize,
+    /// Contact reports on: every share through the array, and a pair that stops touching zeroes its.
+    reports: bool,
 }
 
 impl PairSink<'_> {
-    /// Records the touching pair `slot` (counted from the part's first pair).
+    /// Records the touching pair `slot` (counted from the part's first pair) with second sphere `j`.
     #[inline(always)]
-    fn set(&mut self, slot: usize, f: Vec3, tj: Vec3) {
+    fn set(&mut self, slot: usize, j: usize, f: Vec3, tj: Vec3) {
         self.active[slot] = true;
-        self.shares.write(slot, JShare { f, tj });
+        let d = j.wrapping_sub(self.direct_from);
+        if d < self.jacc.len() + self.first - self.direct_from {
+            // Summed here in list order, from zero, as phase C sums the array's shares.
+            let a = &mut self.jacc[j - self.first];
+            a.0 -= f;
+            a.1 += tj;
+        } else {
+            self.shares.write(slot, JShare { f, tj });
+        }
     }
 
     /// Clears pair `slot` if it was touching; returns whether it was.
@@ -229,9 +249,45 @@ impl PairSink<'_> {
         let was = self.active[slot];
         if was {
             self.active[slot] = false;
-            self.shares.write(slot, JShare::default());
+            if self.reports {
+                self.shares.write(slot, JShare::default());
+            }
         }
         was
+    }
+}
+
+/// Which second spheres take their pair shares through the transposed array (`pair_shares`, summed
+/// and zeroed in phase C) rather than directly into a per-sphere sum in phase B (`sphere_jacc`, as
+/// LIGGGHTS's `newton on` adds `f[j]`): in each part of phase B's split, the spheres from its start
+/// up to the last second sphere of an earlier part's pair, which receive shares from two threads;
+/// with one part, none. Both ways sum a sphere's shares from zero in ascending order of the first
+/// sphere, so the route changes no bit, while the direct sums spare the array's traffic, which at
+/// 20,000 spheres outgrew the caches.
+struct ShareRoute {
+    /// Phase B's sphere bounds (first 0, last the sphere count).
+    bounds: Vec<usize>,
+    /// Per part, the end of its spheres that take their shares through the array.
+    direct_from: Vec<usize>,
+}
+
+impl ShareRoute {
+    /// The route for phase B's split `bounds` of the current list, whose `reach[i]` is one past the
+    /// largest second sphere of rows `0..i`; `reports`: every share through the array.
+    fn new(bounds: &[usize], reach: &[u32], reports: bool) -> Self {
+        let direct_from =
+            bounds.windows(2).map(|w| if reports { w[1] } else { (reach[w[0]] as usize).clamp(w[0], w[1]) }).collect();
+        ShareRoute { bounds: bounds.to_vec(), direct_from }
+    }
+
+    /// The spheres in `range` whose shares went through the array, as ascending ranges.
+    fn array_ranges(&self, range: std::ops::Range<usize>) -> Vec<std::ops::Range<usize>> {
+        self.bounds
+            .iter()
+            .zip(&self.direct_from)
+            .map(|(&a, &b)| a.max(range.start)..b.min(range.end))
+            .filter(|r| !r.is_empty())
+            .collect()
     }
 }
 
@@ -486,10 +542,21 @@ pub struct DemWorld {
     pair_hist: Vec<ContactHistory>,
     /// Per listed pair: whether it touched in the last contact phase (or arrived with a history).
     pair_active: Vec<bool>,
-    /// Per listed pair, in the transposed order: its share for the second sphere.
+    /// Per listed pair, in the transposed order: its share for the second sphere (see [`ShareRoute`]).
     pair_shares: Vec<JShare>,
+    /// Per sphere (length N + 1): one past the largest second sphere of the rows before it.
+    pair_reach: Vec<u32>,
     /// Per sphere: force and torque (about its body's centre) from its own row of pairs and its walls.
     sphere_acc: Vec<(Vec3, Vec3)>,
+    /// Per sphere: the sum of its shares as second sphere summed directly in phase B (see
+    /// [`ShareRoute`]); zero outside a step.
+    sphere_jacc: Vec<(Vec3, Vec3)>,
+    /// Phase B's route of the step under way, which phase C follows.
+    route: Option<ShareRoute>,
+    /// Whether pair forces are kept for [`StepView::contacts`](super::StepView::contacts).
+    contact_reports: bool,
+    /// Whether the last contact phase ran with contact reports on.
+    reports_ready: bool,
     /// Per sphere: the cost of its contact work in the last step (listed pairs, contacts, walls), which
     /// balances the contact phase between threads.
     row_cost: Vec<u32>,
@@ -548,7 +615,12 @@ impl DemWorld {
             pair_hist: Vec::new(),
             pair_active: Vec::new(),
             pair_shares: Vec::new(),
+            pair_reach: vec![0],
             sphere_acc: Vec::new(),
+            sphere_jacc: Vec::new(),
+            route: None,
+            contact_reports: false,
+            reports_ready: false,
             row_cost: Vec::new(),
             wall_contacts: WallStore::default(),
             wall_spare: Vec::new(),
@@ -1036,6 +1108,14 @@ impl DemWorld {
     fn reset_pair_results(&mut self) {
         self.pair_active = self.pair_hist.iter().map(|h| *h != ContactHistory::default()).collect();
         self.pair_shares = vec![JShare::default(); self.pair_hist.len()];
+        let nl = &self.nlist;
+        let mut reach = 0u32;
+        self.pair_reach = std::iter::once(0)
+            .chain((0..nl.row_start.len().saturating_sub(1)).map(|i| {
+                reach = nl.row(i).map(|k| nl.cols[k] + 1).fold(reach, u32::max);
+                reach
+            }))
+            .collect();
     }
 
     fn rebuild(&mut self) {
@@ -1137,10 +1217,22 @@ impl DemWorld {
         let ranges: Vec<std::ops::Range<usize>> = sb.windows(2).map(|w| w[0]..w[1]).collect();
         let row_bounds: Vec<usize> =
             std::iter::once(0).chain(ranges.iter().map(|r| self.nlist.row_start[r.end] as usize)).collect();
+        let route = ShareRoute::new(&sb, &self.pair_reach, self.contact_reports);
+        self.sphere_jacc.resize(n, (Vec3::zeros(), Vec3::zeros()));
+        let reports = self.contact_reports;
         let out_parts: Vec<PairSink<'_>> = split_at_bounds(&mut self.pair_active, &row_bounds)
             .into_iter()
             .zip(TransposedWriter::split(&mut self.pair_shares, self.nlist.transpose(), &row_bounds))
-            .map(|(active, shares)| PairSink { active, shares })
+            .zip(split_at_bounds(&mut self.sphere_jacc, &sb))
+            .zip(sb.iter().zip(&route.direct_from))
+            .map(|(((active, shares), jacc), (&first, &direct_from))| PairSink {
+                active,
+                shares,
+                jacc,
+                first,
+                direct_from,
+                reports,
+            })
             .collect();
         let hist_parts = split_at_bounds(&mut self.pair_hist, &row_bounds);
         let kin = &self.kin;
@@ -1178,7 +1270,7 @@ impl DemWorld {
                     let (row, slot) = (batch.row[l] as usize, batch.slot[l] as usize);
                     let f = add_first_side(&mut acc[row], batch, l);
                     hist[slot].xi = batch.xi(l);
-                    out.set(slot, f, batch.torque_j(l));
+                    out.set(slot, nl.cols[base + slot] as usize, f, batch.torque_j(l));
                 }
                 batch.clear();
             };
@@ -1378,6 +1470,8 @@ impl DemWorld {
             times.push(t);
         }
         self.record_part_times(true, &work, &times);
+        self.route = Some(route);
+        self.reports_ready = reports;
         self.wall_spare = std::mem::replace(&mut self.wall_contacts, WallStore { parts }).parts;
         self.stats = StepStats {
             listed_pairs: self.nlist.len(),
@@ -1399,25 +1493,52 @@ impl DemWorld {
         let g = self.gravity();
         let bounds = self.body_partition(false);
         let sphere_bounds = self.sphere_bounds(&bounds);
-        let parts = split_at_bounds(&mut self.bodies, &bounds);
         let nl = &self.nlist;
-        let shares = &self.pair_shares;
+        let trans_bounds: Vec<usize> = sphere_bounds.iter().map(|&s| nl.trans_start[s] as usize).collect();
+        let parts: Vec<_> = split_at_bounds(&mut self.bodies, &bounds)
+            .into_iter()
+            .zip(split_at_bounds(&mut self.sphere_jacc, &sphere_bounds))
+            .zip(split_at_bounds(&mut self.pair_shares, &trans_bounds))
+            .zip(sphere_bounds.iter().zip(&trans_bounds))
+            .collect();
         let acc = &self.sphere_acc;
+        let route = self.route.take().expect("phase B ran");
+        let route = &route;
+        let reports = self.contact_reports;
         let domain = self.params.domain;
-        let work = |bodies: &mut [Body]| {
+        let work = |(((bodies, jacc), shares), (&s0, &t0)): (
+            ((&mut [Body], &mut [(Vec3, Vec3)]), &mut [JShare]),
+            (&usize, &usize),
+        )| {
             let mut outside = false;
+            // The part's spheres whose shares went through the array (none with one thread), in order.
+            let array = route.array_ranges(s0..s0 + jacc.len());
+            let mut next = array.iter().peekable();
             for b in bodies.iter_mut() {
                 let mut f = Vec3::zeros();
                 let mut t = Vec3::zeros();
                 for s in b.first as usize..(b.first + b.count) as usize {
-                    // Own row and walls (summed in phase B), then the pairs where s is second.
-                    f += acc[s].0;
-                    t += acc[s].1;
-                    // (A pair not touching has a zero share.)
-                    for o in &shares[nl.trans_start[s] as usize..nl.trans_start[s + 1] as usize] {
-                        f -= o.f;
-                        t += o.tj;
+                    // The pairs where s is second (summed from zero in ascending order of the first
+                    // sphere, here or in phase B), then its own row and walls (summed in phase B).
+                    let (mut jf, mut jt) = (Vec3::zeros(), Vec3::zeros());
+                    while next.peek().is_some_and(|r| r.end <= s) {
+                        next.next();
                     }
+                    if next.peek().is_some_and(|r| r.start <= s) {
+                        let mine = &mut shares[nl.trans_start[s] as usize - t0..nl.trans_start[s + 1] as usize - t0];
+                        // (A pair not touching has a zero share.)
+                        for o in mine.iter() {
+                            jf -= o.f;
+                            jt += o.tj;
+                        }
+                        if !reports {
+                            mine.fill(JShare::default());
+                        }
+                    } else {
+                        (jf, jt) = std::mem::take(&mut jacc[s - s0]);
+                    }
+                    f += jf + acc[s].0;
+                    t += jt + acc[s].1;
                 }
                 let force = f + g * b.mass;
                 b.force = force;
@@ -1596,7 +1717,23 @@ impl DemWorld {
         m
     }
 
-    pub(crate) fn contact_reports(&self) -> Vec<ContactReport> {
+    /// Keeps every touching pair's force for [`StepView::contacts`](super::StepView::contacts) from the
+    /// next step on (off by default: phase B then sums most pairs' shares for their second sphere
+    /// directly, without keeping them per pair). The results are the same bits either way.
+    pub fn set_contact_reports(&mut self, on: bool) {
+        if self.contact_reports && !on {
+            // Phase C zeroes only the shares it routes through the array: start from zero.
+            self.pair_shares.fill(JShare::default());
+        }
+        self.contact_reports = on;
+    }
+
+    /// Every active contact after the last step, or `None` while contact reports are off (or no
+    /// step ran since they were turned on).
+    pub(crate) fn contact_reports(&self) -> Option<Vec<ContactReport>> {
+        if !self.contact_reports || !self.reports_ready {
+            return None;
+        }
         let mut v = Vec::new();
         for i in 0..self.kin.len() {
             for k in self.nlist.row(i) {
@@ -1633,7 +1770,7 @@ impl DemWorld {
                 force: c.force,
             });
         }
-        v
+        Some(v)
     }
 
     /// Hash of the full dynamic state (positions, velocities, orientations, angular momenta, contact
@@ -1710,5 +1847,64 @@ mod tests {
             w.state_hash()
         });
         assert_eq!(switched, one);
+    }
+
+    /// Keeping every pair's force for the contact reports (all shares through the array) or not (most
+    /// summed directly in phase B) gives the same bits at one and two threads on any split, and the
+    /// reports account for every body's contact force.
+    #[test]
+    fn contact_reports_change_no_bit_and_account_for_every_force() {
+        let run = |threads: usize, reports: fn(u64) -> bool| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| {
+                let mut w = BenchCase::Box600.build(5);
+                w.set_parallel_grain(16);
+                w.set_adaptive_threads(false);
+                let mut checked = 0;
+                for k in 0..2_000u64 {
+                    if threads > 1 {
+                        let s = 0.2 + 0.6 * ((k * 53 % 100) as Real / 100.0);
+                        let fixed = |s: Real| PartBalance { share: vec![s, 1.0 - s], ..Default::default() };
+                        w.balance = [fixed(s), fixed(1.0 - s)];
+                        w.parts_key = None;
+                    }
+                    w.set_contact_reports(reports(k));
+                    w.step();
+                    let Some(list) = w.contact_reports() else {
+                        assert!(!reports(k), "step {k}: reports on but none kept");
+                        continue;
+                    };
+                    let st = w.stats();
+                    assert_eq!(list.len(), st.pair_contacts + st.wall_contacts);
+                    let mut sum: std::collections::HashMap<BodyId, Vec3> = Default::default();
+                    for c in &list {
+                        match c.kind {
+                            ContactKind::Pair { body_i, body_j } => {
+                                *sum.entry(body_i).or_insert_with(Vec3::zeros) += c.force;
+                                *sum.entry(body_j).or_insert_with(Vec3::zeros) -= c.force;
+                            }
+                            ContactKind::Wall { body, .. } => *sum.entry(body).or_insert_with(Vec3::zeros) += c.force,
+                        }
+                    }
+                    for b in (0..w.body_count()).map(|k| w.body_state_at(k)) {
+                        let got = sum.get(&b.id).copied().unwrap_or_else(Vec3::zeros);
+                        let scale = 1e-9 * (1.0 + b.contact_force.norm());
+                        assert!(
+                            (got - b.contact_force).norm() <= scale,
+                            "step {k}: {got:?} against {:?}",
+                            b.contact_force
+                        );
+                    }
+                    checked += 1;
+                }
+                assert!(checked > 0 || !(0..2_000).any(reports));
+                w.state_hash()
+            })
+        };
+        let never: fn(u64) -> bool = |_| false;
+        let one = run(1, never);
+        assert_eq!(run(1, |k| k % 10 < 5), one);
+        assert_eq!(run(2, never), one);
+        assert_eq!(run(2, |k| k % 7 < 3), one);
     }
 }
