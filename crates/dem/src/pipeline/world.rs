@@ -1506,10 +1506,10 @@ impl DemWorld {
         let route = &route;
         let reports = self.contact_reports;
         let domain = self.params.domain;
-        let work = |(((bodies, jacc), shares), (&s0, &t0)): (
-            ((&mut [Body], &mut [(Vec3, Vec3)]), &mut [JShare]),
-            (&usize, &usize),
-        )| {
+        // A part: its bodies, its spheres' direct sums and their shares in the array, and where both
+        // start (sphere, transposed pair).
+        type Part<'p> = (((&'p mut [Body], &'p mut [(Vec3, Vec3)]), &'p mut [JShare]), (&'p usize, &'p usize));
+        let work = |(((bodies, jacc), shares), (&s0, &t0)): Part<'_>| {
             let mut outside = false;
             // The part's spheres whose shares went through the array (none with one thread), in order.
             let array = route.array_ranges(s0..s0 + jacc.len());
