@@ -220,9 +220,9 @@ struct PairSink<'p> {
     jacc: &'p mut [(Vec3, Vec3)],
     /// The part's first sphere.
     first: usize,
-    /// Second spheres in `first..direct_from` or from `first + jacc.len()` on take their shares
-    /// through the array; those in between directly.
-    direct_from: usize,
+    /// The second spheres summed directly (the end of the part's spheres); all others take their
+    /// shares through the array.
+    direct: std::ops::Range<usize>,
     /// Contact reports on: every share through the array, and a pair that stops touching zeroes its.
     reports: bool,
 }
@@ -232,8 +232,7 @@ impl PairSink<'_> {
     #[inline(always)]
     fn set(&mut self, slot: usize, j: usize, f: Vec3, tj: Vec3) {
         self.active[slot] = true;
-        let d = j.wrapping_sub(self.direct_from);
-        if d < self.jacc.len() + self.first - self.direct_from {
+        if self.direct.contains(&j) {
             // Summed here in list order, from zero, as phase C sums the array's shares.
             let a = &mut self.jacc[j - self.first];
             a.0 -= f;
@@ -1224,13 +1223,13 @@ impl DemWorld {
             .into_iter()
             .zip(TransposedWriter::split(&mut self.pair_shares, self.nlist.transpose(), &row_bounds))
             .zip(split_at_bounds(&mut self.sphere_jacc, &sb))
-            .zip(sb.iter().zip(&route.direct_from))
-            .map(|(((active, shares), jacc), (&first, &direct_from))| PairSink {
+            .zip(sb.windows(2).zip(&route.direct_from))
+            .map(|(((active, shares), jacc), (w, &direct_from))| PairSink {
                 active,
                 shares,
                 jacc,
-                first,
-                direct_from,
+                first: w[0],
+                direct: direct_from..w[1],
                 reports,
             })
             .collect();
@@ -1805,6 +1804,14 @@ mod tests {
     use super::*;
     use crate::bench::BenchCase;
 
+    /// Splits the next step's work between two threads by hand: the first part gets the share `s`
+    /// of the integration phases and `1 - s` of the contact phase.
+    fn split_by_hand(w: &mut DemWorld, s: Real) {
+        let fixed = |s: Real| PartBalance { share: vec![s, 1.0 - s], ..Default::default() };
+        w.balance = [fixed(s), fixed(1.0 - s)];
+        w.parts_key = None;
+    }
+
     /// The work is split by the threads' measured speeds, so the split changes from run to run; the
     /// results must not. Here the shares are skewed by hand, differently every step (15–85 % to the
     /// first part, the phases the other way round), and two threads still give one thread's state bit
@@ -1819,10 +1826,7 @@ mod tests {
                 w.set_adaptive_threads(false);
                 for k in 0..3_000u64 {
                     if skew {
-                        let s = 0.15 + 0.7 * ((k * 37 % 100) as Real / 100.0);
-                        let fixed = |s: Real| PartBalance { share: vec![s, 1.0 - s], ..Default::default() };
-                        w.balance = [fixed(s), fixed(1.0 - s)];
-                        w.parts_key = None;
+                        split_by_hand(&mut w, 0.15 + 0.7 * ((k * 37 % 100) as Real / 100.0));
                     }
                     w.step();
                 }
@@ -1863,10 +1867,7 @@ mod tests {
                 let mut checked = 0;
                 for k in 0..2_000u64 {
                     if threads > 1 {
-                        let s = 0.2 + 0.6 * ((k * 53 % 100) as Real / 100.0);
-                        let fixed = |s: Real| PartBalance { share: vec![s, 1.0 - s], ..Default::default() };
-                        w.balance = [fixed(s), fixed(1.0 - s)];
-                        w.parts_key = None;
+                        split_by_hand(&mut w, 0.2 + 0.6 * ((k * 53 % 100) as Real / 100.0));
                     }
                     w.set_contact_reports(reports(k));
                     w.step();
