@@ -343,3 +343,27 @@ fn epsd_rolling_resistance_at_its_cap_decelerates_like_type_a() {
     let expect = -5.0 / 7.0 * mu_r * 9.81;
     assert!((a / expect - 1.0).abs() < 0.02, "a = {a}, expected {expect}");
 }
+
+/// Type C (epsd) rolling resistance in a bed: a part of the contact phase with more wall contacts
+/// than a batch has lanes (the box600 bed on its floor: 100 and more) carries every wall contact's
+/// rolling history through the batches (it once indexed the batch's lane histories by the contact's
+/// place in the list and panicked at the 33rd), and one and two threads give the same bits.
+#[test]
+fn epsd_rolling_resistance_runs_a_bed_with_many_wall_contacts_the_same_at_any_thread_count() {
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| {
+            let mut w = canetwin_dem::bench::BenchCase::Box600.build(1);
+            w.params.contact.rolling = RollingModel::Epsd { damping_ratio: 0.3 };
+            w.set_adaptive_threads(false);
+            let mut most = 0;
+            for _ in 0..3_000 {
+                w.step();
+                most = most.max(w.stats().wall_contacts);
+            }
+            assert!(most > 64, "only {most} wall contacts");
+            w.state_hash()
+        })
+    };
+    assert_eq!(run(2), run(1));
+}

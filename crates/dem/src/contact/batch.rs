@@ -351,11 +351,14 @@ impl PairBatch {
 
     /// [`PairBatch::evaluate`] for contacts added by [`PairBatch::push_given`]: the law alone, on the
     /// given normal, overlap, R*, m*, relative velocity and lever arms. [`hertz_mindlin`] with those
-    /// inputs (the arm's length as `arm_i`, zero as `arm_j`) gives the same bits.
+    /// inputs (the arm's length as `arm_i`, zero as `arm_j`) gives the same bits. Here `hist` holds the
+    /// batch's histories by lane (at least [`PairBatch::len`] of them), not by slot: a wall contact's
+    /// slot numbers the caller's list of contacts, which outgrows a batch.
     pub fn evaluate_given(&mut self, opts: &ContactOptions, dt: Real, hist: &mut [ContactHistory]) {
         self.evaluate_passes(opts, dt, hist, false);
     }
 
+    /// `hist` by slot with `geometry` ([`PairBatch::evaluate`]), by lane without.
     fn evaluate_passes(&mut self, opts: &ContactOptions, dt: Real, hist: &mut [ContactHistory], geometry: bool) {
         self.fill_constants();
         let type_a = matches!(opts.rolling, RollingModel::ConstantTorque);
@@ -387,7 +390,7 @@ impl PairBatch {
             // The next batch takes the full law if a fifth or more of this one's contacts were rare.
             self.full = self.rare_count * 5 >= self.len.max(1);
         } else {
-            self.scalar_law(opts, dt, hist);
+            self.scalar_law(opts, dt, hist, !geometry);
         }
     }
 
@@ -610,8 +613,9 @@ impl PairBatch {
         }
     }
 
-    /// The scalar law per contact after the batched geometry (the `epsd` rolling model).
-    fn scalar_law(&mut self, opts: &ContactOptions, dt: Real, hist: &mut [ContactHistory]) {
+    /// The scalar law per contact after the batched geometry (the `epsd` rolling model), with the
+    /// contacts' histories in `hist` by lane (`by_lane`) or by slot.
+    fn scalar_law(&mut self, opts: &ContactOptions, dt: Real, hist: &mut [ContactHistory], by_lane: bool) {
         for l in 0..self.len {
             let arm_i = get3(&self.arm_i, l);
             let arm_j = get3(&self.arm_j, l);
@@ -628,7 +632,7 @@ impl PairBatch {
                 arm_i: 0.0,
                 arm_j: 0.0,
             };
-            let h = &mut hist[self.slot[l] as usize];
+            let h = &mut hist[if by_lane { l } else { self.slot[l] as usize }];
             let res = hertz_mindlin(&input, &k, opts, h, dt);
             set3(&mut self.xi_out, l, &h.xi);
             set3(&mut self.f, l, &res.force);
@@ -886,7 +890,10 @@ mod tests {
                 };
                 let h0 = ContactHistory { xi, roll: v(&mut rng, 1e-5) };
                 hist[l] = h0;
-                batch.push_given(l as u32, l as u32, &n, delta, r, m, &v_rel, &w, &w_wall, &arm, &h0.xi, key, &k);
+                // A wall contact's slot numbers the caller's contact list, beyond the batch's lanes;
+                // its histories are given by lane.
+                let slot = (1_000 + 7 * l) as u32;
+                batch.push_given(l as u32, slot, &n, delta, r, m, &v_rel, &w, &w_wall, &arm, &h0.xi, key, &k);
                 // The scalar reference: the world's former per-wall-contact code.
                 let type_a = matches!(rolling, RollingModel::ConstantTorque);
                 let input = ContactInput {
