@@ -87,7 +87,23 @@ pub fn run(a: Args) -> Result<()> {
         })
     });
     pb.finish_and_clear();
-    let (out, world) = out?;
+    let (out, world) = out;
+    // The pile as far as it got is kept even when it cannot be measured (not at rest in time, too small):
+    // it is what shows why.
+    write_atomic(&a.out.join("pile.vtk"), canetwin_dem::io::vtk::spheres_polydata(&world).as_bytes())?;
+    let out = match out {
+        Ok(o) => o,
+        Err(e) => {
+            // An earlier run's results in the folder would describe another pile.
+            for stale in ["summary.json", "pile_profile.svg"] {
+                let p = a.out.join(stale);
+                if p.exists() {
+                    std::fs::remove_file(&p)?;
+                }
+            }
+            bail!("{e} (the pile as far as it got: {})", a.out.join("pile.vtk").display());
+        }
+    };
     let wall = t0.elapsed().as_secs_f64();
     let p = &out.pile;
     let edem = WANG2022.angle_of_repose.edem_deg;
@@ -125,7 +141,6 @@ pub fn run(a: Args) -> Result<()> {
         "config_sha256": crate::fill::sha256_hex(&l.source.text),
     });
     write_json(&a.out.join("summary.json"), &summary)?;
-    write_atomic(&a.out.join("pile.vtk"), canetwin_dem::io::vtk::spheres_polydata(&world).as_bytes())?;
     profile_plot(p, &a.out.join("pile_profile.svg"))?;
     println!(
         "angle of repose, seed {}: slice method {:.2}° ± {:.2}° over {} slices (left {:.2}°, right {:.2}°; single slice {:.2}°; paper EDEM mean {:.2}°), atan(H/R) {:.2}° (H {:.3} m, R {:.3} m; paper physical mean {:.2}°)",

@@ -222,6 +222,8 @@ fn twin_rejects_bad_input_clearly() {
         (vec!["--profile".into(), out.join("none.csv").display().to_string()], "none.csv"),
         (vec!["--speed-unit".into(), "furlongs".into()], "furlongs"),
         (vec!["--duration=-1".into()], "twin.duration_s"),
+        // Refused before the run, not after it when its trial could not be written.
+        (vec!["--setpoint".into(), "0".into()], "twin.setpoint_rpm"),
     ];
     for (args, want) in cases {
         let o = bin()

@@ -178,6 +178,24 @@ fn repose_on_a_small_pile_reports_both_methods() {
     assert!(out.join("pile_profile.svg").exists() && out.join("pile.vtk").exists());
 }
 
+/// A pile that cannot be measured (here 40 billets, too few for a profile on every side of every
+/// slice) fails with the measurement's reason and a non-zero exit, and keeps what it simulated: the pile
+/// is written, and an earlier run's results in the folder, which describe another pile, are removed.
+#[test]
+fn repose_keeps_the_pile_it_cannot_measure() {
+    let out = tmp("repose-unmeasurable");
+    std::fs::create_dir_all(&out).unwrap();
+    std::fs::write(out.join("summary.json"), "{\"angle_deg\": 30.0}\n").unwrap();
+    std::fs::write(out.join("pile_profile.svg"), "<svg/>").unwrap();
+    let o = bin().args(["repose", "--billets", "40", "--threads", "2", "--quiet", "--out"]).arg(&out).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "40 billets were measured: {err}");
+    assert!(err.contains("slice method") && err.contains("pile.vtk") && !err.contains("panicked"), "{err}");
+    let vtk = std::fs::read_to_string(out.join("pile.vtk")).unwrap();
+    assert!(vtk.contains("POINTS 120 "), "40 billets of 3 spheres: {}", &vtk[..vtk.len().min(300)]);
+    assert!(!out.join("summary.json").exists() && !out.join("pile_profile.svg").exists());
+}
+
 /// `repose --overlay`: the billets' friction from an overlay is the configuration's friction times the
 /// factor (the same pile, bit for bit, as a configuration with that friction written in), the extensions
 /// in force are written beside the results, and an overlay of a mechanism that does not change the

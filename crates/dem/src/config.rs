@@ -7,12 +7,12 @@ use std::path::Path;
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     /// The file could not be read.
-    #[error("{path}: cannot read: {source}")]
+    #[error("{path}: cannot read: {cause}")]
     Io {
         /// File.
         path: String,
-        /// Cause.
-        source: std::io::Error,
+        /// Cause (in the message, so not also the error's `source()`: a chain printed it twice).
+        cause: std::io::Error,
     },
     /// Syntax error, unknown key, wrong type or missing key (toml/serde's message names the key).
     #[error("{path}:{line}:{column}: {message}")]
@@ -53,7 +53,7 @@ impl Source {
     /// Reads a file.
     pub fn read(path: &Path) -> Result<Self, ConfigError> {
         let text = std::fs::read_to_string(path)
-            .map_err(|source| ConfigError::Io { path: path.display().to_string(), source })?;
+            .map_err(|source| ConfigError::Io { path: path.display().to_string(), cause: source })?;
         Ok(Self { path: path.display().to_string(), text })
     }
 

@@ -531,7 +531,7 @@ impl ScenarioConfig for SeedFillingConfig {
         check(src, c.sprocket_teeth >= 3, "chain.sprocket_teeth", "must be >= 3")?;
         check(src, c.links > c.sprocket_teeth, "chain.links", "must exceed sprocket_teeth")?;
         check(src, pos(c.width_m), "chain.width_m", "must be > 0")?;
-        check(src, c.speed_mps.is_finite() && c.speed_mps >= 0.0, "chain.speed_mps", "must be >= 0")?;
+        check(src, pos(c.speed_mps), "chain.speed_mps", "must be > 0 (a chain at rest counts no bar)")?;
         check(src, c.start_s.is_finite() && c.start_s >= 0.0, "chain.start_s", "must be >= 0")?;
         check(src, c.rake_bars >= 1, "chain.rake_bars", "must be >= 1")?;
         check(src, pos(c.bar_height_m), "chain.bar_height_m", "must be > 0")?;

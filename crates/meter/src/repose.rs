@@ -183,11 +183,12 @@ pub fn billets_of(world: &DemWorld) -> Vec<(Vec3, Vec<(Vec3, Real)>)> {
 }
 
 /// Runs the test; `progress(t_s, phase)` is called about every 0.05 s of simulated time. Returns the
-/// outcome and the final world (the pile).
+/// outcome, or why there is none (the pile not at rest by `measure.max_time_s`, or too small to
+/// measure), and in either case the final world (the pile as far as it got, worth keeping).
 pub fn run_repose(
     cfg: &ReposeConfig,
     progress: &mut dyn FnMut(Real, &str),
-) -> Result<(ReposeOutcome, DemWorld), ReposeError> {
+) -> (Result<ReposeOutcome, ReposeError>, DemWorld) {
     let (materials, contacts) = (cfg.effective_materials(), cfg.effective_contacts());
     let (mats, ids) = material_table(&materials, &contacts);
     let domain = Aabb::new(Vec3::new(-5.0, -5.0, -1.0), Vec3::new(5.0, 5.0, 5.0));
@@ -262,12 +263,13 @@ pub fn run_repose(
                 }
             }
             if t > m.max_time_s {
-                return Err(ReposeError::NotAtRest(format!(
+                let e = ReposeError::NotAtRest(format!(
                     "the pile was not at rest after {:.1} s (kinetic energy {:.3e} J, threshold {:.3e} J): raise measure.max_time_s or measure.rest_kinetic_energy_j",
                     t,
                     world.kinetic_energy(),
                     m.rest_kinetic_energy_j
-                )));
+                ));
+                return (Err(e), world);
             }
         }
         world.step();
@@ -283,7 +285,10 @@ pub fn run_repose(
         }
     }
     let billets = billets_of(&world);
-    let pile = measure_pile(&billets, (0.0, 0.0), m)?;
+    let pile = match measure_pile(&billets, (0.0, 0.0), m) {
+        Ok(p) => p,
+        Err(e) => return (Err(e), world),
+    };
     let outcome = ReposeOutcome {
         pile,
         billets: billets.len() as u32,
@@ -294,7 +299,7 @@ pub fn run_repose(
         sphere_steps,
         kinetic_energy_j: world.kinetic_energy(),
     };
-    Ok((outcome, world))
+    (Ok(outcome), world)
 }
 
 #[cfg(test)]

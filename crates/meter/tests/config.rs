@@ -31,4 +31,10 @@ fn errors_name_file_line_and_key() {
     .unwrap_err()
     .to_string();
     assert!(e.contains("d.toml:2") && e.contains("contact_law"), "{e}");
+    // A chain at rest is refused before the run: it counts no bar, and its trial (set point 0 rev/min)
+    // could not be written after the whole run had been simulated.
+    let e = SeedFillingConfig::from_source(Source::from_text("e.toml", "[chain]\nspeed_mps = 0.0\n"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("e.toml:2") && e.contains("chain.speed_mps"), "{e}");
 }

@@ -289,13 +289,12 @@ pub enum PlotError {
         message: String,
     },
     /// The file could not be written (missing directory, permissions, full disk, ...).
-    #[error("failed to write plot {}: {source}", path.display())]
+    #[error("failed to write plot {}: {cause}", path.display())]
     Io {
         /// Destination file.
         path: PathBuf,
-        /// The I/O error.
-        #[source]
-        source: io::Error,
+        /// The I/O error (in the message, so not also the error's `source()`).
+        cause: io::Error,
     },
 }
 
@@ -463,7 +462,7 @@ fn render_png(
 
 /// Writes `bytes` to `path` through a temporary file in the same directory, renamed over `path`.
 fn write_file(path: &Path, bytes: &[u8]) -> Result<(), PlotError> {
-    write_atomic(path, bytes).map_err(|source| PlotError::Io { path: path.to_path_buf(), source })
+    write_atomic(path, bytes).map_err(|source| PlotError::Io { path: path.to_path_buf(), cause: source })
 }
 
 fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {

@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 static COUNTER: AtomicU64 = AtomicU64::new(0);
 
 fn io<'a>(path: &'a Path, action: &'static str) -> impl FnOnce(std::io::Error) -> TrialError + 'a {
-    move |source| TrialError::Io { path: path.display().to_string(), action, source }
+    move |source| TrialError::Io { path: path.display().to_string(), action, cause: source }
 }
 
 /// Writes `bytes` to `path` atomically: into a new temporary file in the same folder, which is synced to disk

@@ -10,14 +10,14 @@ use std::fmt;
 #[derive(Debug, thiserror::Error)]
 pub enum TrialError {
     /// A file could not be read, written, renamed or synced.
-    #[error("{path}: cannot {action}: {source}")]
+    #[error("{path}: cannot {action}: {cause}")]
     Io {
         /// File or folder.
         path: String,
         /// What was being done (`read`, `write`, `rename to`, ...).
         action: &'static str,
-        /// Cause.
-        source: std::io::Error,
+        /// Cause (in the message, so not also the error's `source()`: a chain printed it twice).
+        cause: std::io::Error,
     },
     /// A required file (`trial.toml`, `fills.csv`, or the profile named in `[run] profile`) is absent.
     #[error("{path}: required file is missing")]

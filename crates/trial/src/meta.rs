@@ -201,7 +201,7 @@ impl TrialMeta {
             if source.kind() == std::io::ErrorKind::NotFound {
                 TrialError::MissingFile { path: name.clone() }
             } else {
-                TrialError::Io { path: name.clone(), action: "read", source }
+                TrialError::Io { path: name.clone(), action: "read", cause: source }
             }
         })?;
         Self::from_toml_str(&name, &text)

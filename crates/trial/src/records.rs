@@ -25,7 +25,7 @@ pub(crate) fn read_bytes(path: &Path) -> Result<Vec<u8>, TrialError> {
         if source.kind() == std::io::ErrorKind::NotFound {
             TrialError::MissingFile { path: p }
         } else {
-            TrialError::Io { path: p, action: "read", source }
+            TrialError::Io { path: p, action: "read", cause: source }
         }
     })
 }

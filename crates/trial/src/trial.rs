@@ -72,7 +72,7 @@ impl Trial {
         let toml_path = dir.join(files::TRIAL_TOML);
         let toml_text = std::fs::read_to_string(&toml_path).map_err(|source| match source.kind() {
             std::io::ErrorKind::NotFound => TrialError::MissingFile { path: label(&toml_path) },
-            _ => TrialError::Io { path: label(&toml_path), action: "read", source },
+            _ => TrialError::Io { path: label(&toml_path), action: "read", cause: source },
         })?;
         let meta = TrialMeta::from_toml_str(&label(&toml_path), &toml_text)?;
         let bars = meta.device.rake_bars_on_chain;
@@ -140,7 +140,7 @@ impl Trial {
         std::fs::create_dir_all(dir).map_err(|source| TrialError::Io {
             path: label(dir),
             action: "create folder",
-            source,
+            cause: source,
         })?;
         let last = out.len() - 1;
         for (i, (path, text)) in out.iter().enumerate() {
@@ -148,7 +148,7 @@ impl Trial {
                 for s in &stale {
                     match std::fs::remove_file(s) {
                         Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
-                            return Err(TrialError::Io { path: label(s), action: "remove stale file", source: e });
+                            return Err(TrialError::Io { path: label(s), action: "remove stale file", cause: e });
                         }
                         _ => {}
                     }

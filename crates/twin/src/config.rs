@@ -268,7 +268,14 @@ impl ScenarioConfig for TwinConfig {
         check(src, pos(t.duration_s), "twin.duration_s", "must be > 0")?;
         check(src, nonneg(t.chain_start_s), "twin.chain_start_s", "must be >= 0")?;
         check(src, nonneg(t.record_every_s), "twin.record_every_s", "must be >= 0")?;
-        check(src, nonneg(t.setpoint_rpm) && t.setpoint_rpm <= 1000.0, "twin.setpoint_rpm", "must be in [0, 1000]")?;
+        // A constant setpoint of 0 would simulate a chain at rest and then fail to write its trial (whose
+        // `run.setpoint_rpm` is > 0); a profile's rows may be 0 (headlands).
+        check(
+            src,
+            pos(t.setpoint_rpm) && t.setpoint_rpm <= 1000.0,
+            "twin.setpoint_rpm",
+            "must be in (0, 1000] (a chain at rest: a profile with rpm 0)",
+        )?;
         check(src, nonneg(t.ground_speed_kmh), "twin.ground_speed_kmh", "must be >= 0")?;
         check(src, nonneg(t.planting_rate_per_m), "twin.planting_rate_per_m", "must be >= 0")?;
         check(src, pos(t.billets_per_bar), "twin.billets_per_bar", "must be > 0")?;

@@ -78,12 +78,12 @@ impl Default for ColumnMap {
 #[derive(Debug, thiserror::Error)]
 pub enum ProfileError {
     /// The file could not be read.
-    #[error("{path}: cannot read: {source}")]
+    #[error("{path}: cannot read: {cause}")]
     Io {
         /// The file.
         path: String,
-        /// The cause.
-        source: std::io::Error,
+        /// The cause (in the message, so not also the error's `source()`).
+        cause: std::io::Error,
     },
     /// A bad header or cell.
     #[error("{path}:{line}: column `{column}`: {message}")]
@@ -207,7 +207,7 @@ impl SpeedProfile {
     /// Reads a profile file with a column mapping.
     pub fn read(path: &Path, map: &ColumnMap) -> Result<Self, ProfileError> {
         let p = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|source| ProfileError::Io { path: p.clone(), source })?;
+        let bytes = std::fs::read(path).map_err(|source| ProfileError::Io { path: p.clone(), cause: source })?;
         Self::parse(&p, &bytes, map)
     }
 
