@@ -54,12 +54,12 @@ enum Verb {
     /// seeds, in parallel), the ordered-logit count model and the bars' load fitted to them; with
     /// --validate, the held-out comparison per condition.
     Calibrate(calibrate::Args),
-    /// The real-time monitor process: a twin's fill and drive streams over iceoryx2, the alarm rules,
-    /// alarms and summaries on stdout (`--json`: one JSON object per line) and on the alarm service.
     /// Diagnoses measured data (a trial folder or a condition table): the discrepancies against the
     /// baseline twin, the catalogue cause with its fitted parameters, the extension as an overlay and its
     /// held-out gain.
     Diagnose(diagnose::Args),
+    /// The real-time monitor process: a twin's fill and drive streams over iceoryx2, the alarm rules,
+    /// alarms and summaries on stdout (`--json`: one JSON object per line) and on the alarm service.
     Monitor(monitor::Args),
 }
 

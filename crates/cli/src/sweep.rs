@@ -65,6 +65,9 @@ pub fn run(a: Args) -> Result<()> {
     if a.repeats == 0 {
         bail!("--repeats must be at least 1");
     }
+    if a.jobs == Some(0) {
+        bail!("--jobs must be at least 1");
+    }
     let base = load_config(a.config.as_deref(), None, a.billets, a.seed, a.end_time)?;
     let base = apply_overlay(base, a.overlay.as_deref())?;
     for &ang in &a.angles {

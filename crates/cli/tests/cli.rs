@@ -73,6 +73,9 @@ fn bad_configs_fail_with_file_line_and_key() {
     let (code, err) = run_bad(&GOOD.replace("restitution = 0.5", "restitution = 1.5"));
     assert_ne!(code, 0);
     assert!(err.contains("bad.toml:10:") && err.contains("contact.restitution"), "{err}");
+    let (code, err) = run_bad(&GOOD.replace("poisson = 0.3", "poisson = 0.5"));
+    assert_ne!(code, 0);
+    assert!(err.contains("bad.toml:7:") && err.contains("material.poisson"), "{err}");
     let (code, err) = run_bad(&GOOD.replace("kind = \"sphere_plane\"", "kind = \"sphere_cube\""));
     assert_ne!(code, 0);
     assert!(err.contains("bad.toml:2:") && err.contains("sphere_cube"), "{err}");
@@ -442,4 +445,24 @@ fn fill_and_sweep_take_an_overlay_and_reject_a_bad_one() {
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
     assert_eq!(s["extensions"], serde_json::json!(["defective_rake_bar"]));
+}
+
+/// Every verb's one-line description in `canetwin --help` is its own (the monitor's once sat on
+/// `diagnose`, and `monitor` showed its argument struct's doc comment).
+#[test]
+fn each_verb_is_described_by_its_own_line() {
+    let o = bin().arg("--help").output().unwrap();
+    assert!(o.status.success());
+    let help = String::from_utf8_lossy(&o.stdout);
+    let line = |verb: &str| {
+        help.lines()
+            .find(|l| l.trim_start().starts_with(&format!("{verb} ")))
+            .unwrap_or_else(|| panic!("no `{verb}` in {help}"))
+            .to_string()
+    };
+    assert!(line("diagnose").contains("Diagnoses measured data") && !line("diagnose").contains("monitor"), "{help}");
+    assert!(line("monitor").contains("real-time monitor process"), "{help}");
+    for verb in ["impact", "bench", "fill", "sweep", "repose", "analyze", "twin", "calibrate", "diagnose", "monitor"] {
+        assert!(!line(verb).contains("Arguments of"), "{}", line(verb));
+    }
 }

@@ -275,4 +275,6 @@ fn bad_input_fails_clearly() {
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("summary.json"));
     let o = bin().args(["sweep", "--angles", "97,200", "--out"]).arg(&out).output().unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("200"));
+    let o = bin().args(["sweep", "--angles", "117", "--jobs", "0", "--out"]).arg(&out).output().unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--jobs"));
 }

@@ -109,6 +109,21 @@ fn bad_trial_folders_and_flags_fail_cleanly() {
             std::fs::write(c.join("drive.csv"), t.replacen("pressure_pa", "pressure_bar", 1)).unwrap();
             (c, "pressure_bar")
         },
+        {
+            // Another device than the model's (its references would run the wrong chain).
+            let c = copy("otherdevice");
+            let t = std::fs::read_to_string(c.join("trial.toml")).unwrap();
+            std::fs::write(c.join("trial.toml"), t.replace("rake_bars_on_chain = 10", "rake_bars_on_chain = 12"))
+                .unwrap();
+            (c, "rake_bars_on_chain = 12 against the model's 10")
+        },
+        {
+            // Clocks that disagree (a reference would run from the stated start: 10⁹ s).
+            let c = copy("clocks");
+            let t = std::fs::read_to_string(c.join("trial.toml")).unwrap();
+            std::fs::write(c.join("trial.toml"), t.replace("chain_start_s = 4.0", "chain_start_s = 1e9")).unwrap();
+            (c, "before the chain started")
+        },
     ];
     for (dir, needle) in cases {
         let o = diagnose(&dir, &d.join("out"));

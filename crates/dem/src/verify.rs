@@ -118,7 +118,13 @@ impl ImpactConfig {
             _ => {}
         }
         if let Err(m) = c.sphere_material().validate() {
-            return Err(src.invalid("material", m));
+            // The message starts with the field that is wrong (E stands for the G it came from).
+            let field = match m.split_whitespace().next() {
+                Some("youngs_modulus_pa") if c.material.youngs_modulus_pa.is_none() => "shear_modulus_pa",
+                Some(f) => f,
+                None => "poisson",
+            };
+            return Err(src.invalid(&format!("material.{field}"), m));
         }
         if let Err(m) = c.pair_params().validate() {
             let key = m.split_whitespace().next().unwrap_or("");

@@ -406,6 +406,40 @@ fn gain_part(mechanism: &str) -> (&'static str, &'static str) {
     }
 }
 
+/// The trial's device against the one the references simulate: the chain's bars, sprocket and pitch
+/// and the Hall sensor's magnets set the bars' and the drive's frequencies and what a bar's count is
+/// compared with, so a trial of another device would be compared with the wrong one (or, with
+/// thousands of bars, run for hours). A key the trial leaves out is taken from the setup.
+fn same_device(trial: &Trial, setup: &SimSetup) -> Result<(), DiagnoseError> {
+    let d = &trial.meta.device;
+    let c = &setup.meter.config.chain;
+    let magnets = setup.twin.config.drive.hall.magnets;
+    let mut differ = Vec::new();
+    if d.rake_bars_on_chain != c.rake_bars {
+        differ.push(format!(
+            "rake_bars_on_chain = {} against the model's {} ([chain] rake_bars)",
+            d.rake_bars_on_chain, c.rake_bars
+        ));
+    }
+    if let Some(z) = d.sprocket_teeth.filter(|&z| z != c.sprocket_teeth) {
+        differ.push(format!("sprocket_teeth = {z} against {} ([chain] sprocket_teeth)", c.sprocket_teeth));
+    }
+    if let Some(p) = d.chain_pitch_m.filter(|&p| (p - c.pitch_m).abs() > 1e-6 * c.pitch_m) {
+        differ.push(format!("chain_pitch_m = {p} against {} ([chain] pitch_m)", c.pitch_m));
+    }
+    if let Some(m) = d.hall_magnets.filter(|&m| m != magnets) {
+        differ.push(format!("hall_magnets = {m} against {magnets} ([drive.hall] magnets)"));
+    }
+    if differ.is_empty() {
+        Ok(())
+    } else {
+        Err(DiagnoseError::Data(format!(
+            "the trial's device is not the model's: {}; give `--config` a twin configuration of this device",
+            differ.join("; ")
+        )))
+    }
+}
+
 /// Diagnoses a trial with the surrogate (`setup`'s drive, sensor, controller; `surrogate`'s fill model).
 pub fn diagnose_trial(
     trial: &Trial,
@@ -427,6 +461,7 @@ pub fn diagnose_trial(
             obs.angle_deg
         )));
     }
+    same_device(trial, setup)?;
     let reference = Reference::of_baseline(setup, &obs, opts.runs, opts.seed)?;
     let model = model(setup, surrogate, &obs, &reference);
     let hyd = setup.hydraulics();

@@ -505,16 +505,23 @@ fn check_common(
         "billets.length_m",
         "must exceed the largest diameter for a multi-sphere billet",
     )?;
+    // The messages start with the field that is wrong; these files give G, from which E is derived.
     for (name, m) in [("materials.billet", &mats.billet), ("materials.steel", &mats.steel)] {
         if let Err(e) = m.material().validate() {
-            return Err(src.invalid(&format!("{name}.poisson"), e));
+            let field = match e.split_whitespace().next() {
+                Some("youngs_modulus_pa") => "shear_modulus_pa",
+                Some(f) => f,
+                None => "poisson",
+            };
+            return Err(src.invalid(&format!("{name}.{field}"), e));
         }
     }
     for (name, p) in
         [("contact.billet_billet", &contact.billet_billet), ("contact.billet_steel", &contact.billet_steel)]
     {
         if let Err(e) = p.validate() {
-            return Err(src.invalid(&format!("{name}.restitution"), e));
+            let field = e.split_whitespace().next().unwrap_or("restitution");
+            return Err(src.invalid(&format!("{name}.{field}"), e));
         }
     }
     Ok(())

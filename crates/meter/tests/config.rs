@@ -37,4 +37,19 @@ fn errors_name_file_line_and_key() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("e.toml:2") && e.contains("chain.speed_mps"), "{e}");
+    // A material or contact error names the field that is wrong, at its line.
+    let e = SeedFillingConfig::from_source(Source::from_text(
+        "f.toml",
+        "[materials.billet]\npoisson = 0.3\ndensity_kg_m3 = -1.0\nshear_modulus_pa = 1e7\n",
+    ))
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("f.toml:3") && e.contains("materials.billet.density_kg_m3"), "{e}");
+    let e = ReposeConfig::from_source(Source::from_text(
+        "g.toml",
+        "[contact.billet_steel]\nrestitution = 0.5\nstatic_friction = -0.1\nrolling_friction = 0.01\n",
+    ))
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("g.toml:3") && e.contains("contact.billet_steel.static_friction"), "{e}");
 }

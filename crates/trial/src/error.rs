@@ -180,6 +180,14 @@ pub enum CellProblem {
         /// `[device] rake_bars_on_chain` of the trial.
         rake_bars_on_chain: u32,
     },
+    /// A counted bar's `t_s` earlier than `[run] chain_start_s`: no bar is counted before the chain
+    /// starts, so the two clocks disagree.
+    BeforeChainStart {
+        /// The row's time, s.
+        t_s: f64,
+        /// `[run] chain_start_s` of the trial, s.
+        chain_start_s: f64,
+    },
     /// A rate that is not a fraction in `0..=1`.
     RateOutOfRange {
         /// The value given.
@@ -204,6 +212,10 @@ impl fmt::Display for CellProblem {
                 f,
                 "bar index {bar_index} out of range: rake_bars_on_chain = {rake_bars_on_chain}, so 0..={}",
                 rake_bars_on_chain.saturating_sub(1)
+            ),
+            Self::BeforeChainStart { t_s, chain_start_s } => write!(
+                f,
+                "a bar counted at {t_s} s, before the chain started ([run] chain_start_s = {chain_start_s} s): the files' clocks disagree"
             ),
             Self::RateOutOfRange { value } => {
                 write!(f, "rate {value} is not a fraction in 0..=1 (rates are fractions, not percent)")

@@ -243,8 +243,8 @@ impl TrialMeta {
         if d.rake_bars_on_chain == 0 {
             return Err(loc.invalid("device.rake_bars_on_chain", "must be at least 1"));
         }
-        if d.sprocket_teeth == Some(0) {
-            return Err(loc.invalid("device.sprocket_teeth", "must be at least 1"));
+        if d.sprocket_teeth.is_some_and(|z| z < 3) {
+            return Err(loc.invalid("device.sprocket_teeth", "must be at least 3"));
         }
         if d.hall_magnets == Some(0) {
             return Err(loc.invalid("device.hall_magnets", "must be at least 1"));

@@ -13,7 +13,7 @@
 
 use crate::TrialError;
 use crate::atomic::write_atomic;
-use crate::error::HeaderProblem;
+use crate::error::{CellProblem, HeaderProblem};
 use crate::meta::files;
 use crate::table::{Out, Table, TimeOrder, num, opt_int, opt_num, same};
 use std::path::Path;
@@ -56,16 +56,27 @@ const FILL_COLUMNS: [&str; 5] = ["t_s", "bar_index", "count", "chain_speed_mps",
 
 /// Parses `fills.csv` text (`path` names it in errors); `bar_index` must be below `rake_bars_on_chain`.
 pub fn parse_fills(path: &str, text: &str, rake_bars_on_chain: u32) -> Result<Vec<FillRow>, TrialError> {
-    parse_fills_bytes(path, text.as_bytes(), rake_bars_on_chain)
+    parse_fills_bytes(path, text.as_bytes(), rake_bars_on_chain, None)
 }
 
-pub(crate) fn parse_fills_bytes(path: &str, bytes: &[u8], rake_bars_on_chain: u32) -> Result<Vec<FillRow>, TrialError> {
+/// `fills.csv` bytes; with `chain_start_s` (a trial's `[run]`), a bar counted before it is an error.
+pub(crate) fn parse_fills_bytes(
+    path: &str,
+    bytes: &[u8],
+    rake_bars_on_chain: u32,
+    chain_start_s: Option<f64>,
+) -> Result<Vec<FillRow>, TrialError> {
     let table = Table::parse(path, bytes, &FILL_COLUMNS, &FILL_COLUMNS[..3])?;
     let mut order = TimeOrder::default();
     let mut rows = Vec::new();
     for c in table.rows() {
         let t_s = c.f64_req("t_s")?;
         order.check(&c, "t_s", t_s)?;
+        if let Some(start) = chain_start_s
+            && t_s < start
+        {
+            return Err(c.error("t_s", CellProblem::BeforeChainStart { t_s, chain_start_s: start }));
+        }
         let bar_index = c.bar_check("bar_index", c.u32_req("bar_index")?, rake_bars_on_chain)?;
         let count = c.u32_req("count")?;
         let chain_speed_mps = c.f64_opt("chain_speed_mps")?;
@@ -78,7 +89,7 @@ pub(crate) fn parse_fills_bytes(path: &str, bytes: &[u8], rake_bars_on_chain: u3
 /// Reads a `fills.csv` file.
 pub fn read_fills(path: impl AsRef<Path>, rake_bars_on_chain: u32) -> Result<Vec<FillRow>, TrialError> {
     let path = path.as_ref();
-    parse_fills_bytes(&label(path), &read_bytes(path)?, rake_bars_on_chain)
+    parse_fills_bytes(&label(path), &read_bytes(path)?, rake_bars_on_chain, None)
 }
 
 /// `fills.csv` text for `rows`, checked to read back exactly.

@@ -78,7 +78,7 @@ impl Trial {
         let bars = meta.device.rake_bars_on_chain;
 
         let p = dir.join(files::FILLS_CSV);
-        let fills = parse_fills_bytes(&label(&p), &read_bytes(&p)?, bars)?;
+        let fills = parse_fills_bytes(&label(&p), &read_bytes(&p)?, bars, Some(meta.run.chain_start_s))?;
         let p = dir.join(files::HALL_CSV);
         let hall = read_optional(&p)?.map(|b| parse_hall_bytes(&label(&p), &b)).transpose()?;
         let p = dir.join(files::DRIVE_CSV);
@@ -114,7 +114,10 @@ impl Trial {
         let mut out: Vec<(PathBuf, String)> = Vec::new();
         let mut stale: Vec<PathBuf> = Vec::new();
         let p = dir.join(files::FILLS_CSV);
-        out.push((p.clone(), fills_csv_named(&label(&p), &self.fills, bars)?));
+        let fills = fills_csv_named(&label(&p), &self.fills, bars)?;
+        // What `read` would refuse is not written.
+        parse_fills_bytes(&label(&p), fills.as_bytes(), bars, Some(self.meta.run.chain_start_s))?;
+        out.push((p.clone(), fills));
         let p = dir.join(files::HALL_CSV);
         match &self.hall {
             Some(rows) => out.push((p.clone(), hall_csv_named(&label(&p), rows)?)),

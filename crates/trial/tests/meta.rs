@@ -100,6 +100,7 @@ fn inadmissible_values_name_key_and_line() {
         ("chain_angle_deg = 117.0", "chain_angle_deg = nan", 6, "device.chain_angle_deg"),
         ("rake_bars_on_chain = 10", "rake_bars_on_chain = 0", 7, "device.rake_bars_on_chain"),
         ("sprocket_teeth = 11", "sprocket_teeth = 0", 9, "device.sprocket_teeth"),
+        ("sprocket_teeth = 11", "sprocket_teeth = 1", 9, "device.sprocket_teeth"),
         ("pitch_radius_m = 0.0902", "pitch_radius_m = -0.0902", 10, "device.pitch_radius_m"),
         ("chain_pitch_m = 0.0508", "chain_pitch_m = 0.0", 11, "device.chain_pitch_m"),
         ("hall_magnets = 12", "hall_magnets = 0", 12, "device.hall_magnets"),

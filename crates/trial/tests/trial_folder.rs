@@ -188,6 +188,23 @@ fn ground_speed_profile_needs_a_ratio() {
     assert!(!fresh.exists());
 }
 
+/// A bar counted before the chain started means the files' clocks disagree; reading such a folder fails
+/// at the first such row (a diagnosis would otherwise simulate from the stated start, 10⁹ s here).
+#[test]
+fn a_bar_counted_before_the_chain_started_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    full_trial().write(dir.path()).unwrap();
+    let p = dir.path().join("trial.toml");
+    let toml = fs::read_to_string(&p).unwrap();
+    assert!(toml.contains("chain_start_s = 4.0"), "{toml}");
+    fs::write(&p, toml.replace("chain_start_s = 4.0", "chain_start_s = 1e9")).unwrap();
+    let e = Trial::read(dir.path()).unwrap_err().to_string();
+    assert!(e.contains("fills.csv:2: column `t_s`") && e.contains("before the chain started"), "{e}");
+    // A bar counted exactly at the start is not before it.
+    fs::write(&p, toml.replace("chain_start_s = 4.0", "chain_start_s = 4.0000000000001")).unwrap();
+    assert!(Trial::read(dir.path()).is_ok());
+}
+
 /// A change that makes a trial invalid.
 type Change = Box<dyn Fn(&mut Trial)>;
 
@@ -200,6 +217,7 @@ fn writer_refuses_invalid_data_and_writes_nothing() {
         (Box::new(|t| t.hall.as_mut().unwrap()[1].t_s = f64::NAN), "hall.csv:3: column `t_s`"),
         (Box::new(|t| t.profile = None), "`run.profile` names `profile.csv`"),
         (Box::new(|t| t.meta.device.rake_bars_on_chain = 0), "`device.rake_bars_on_chain`"),
+        (Box::new(|t| t.meta.run.chain_start_s = 4.15), "fills.csv:2: column `t_s`: a bar counted at 4.0"),
         (Box::new(|t| t.profile.as_mut().unwrap().rows[0].state = Some(" W".into())), "would read back"),
     ];
     for (i, (change, expect)) in cases.iter().enumerate() {
