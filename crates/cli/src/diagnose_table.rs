@@ -101,6 +101,32 @@ fn cached<'a>(
     }
 }
 
+/// The rows with an Sq are compared with runs of the model's own condition at their angle (its billets,
+/// its chain speed), so a row of another condition would be compared with the wrong runs: refused, with
+/// what to change. An empty cell is taken to be the model's condition.
+fn same_conditions(rows: &[canetwin_trial::ConditionRow], s: &SimSetup) -> Result<()> {
+    let m = &s.meter.config;
+    let rpm = m.chain.paper_rpm();
+    for r in rows.iter().filter(|r| r.sq.is_some()) {
+        let at = format!("the row of source `{}` at {}°", r.source, r.angle_deg);
+        if !(90.0..=135.0).contains(&r.angle_deg) {
+            anyhow::bail!("{at}: the device's chain runs at 90–135°");
+        }
+        if let Some(b) = r.billets.filter(|&b| b != m.billets.count) {
+            anyhow::bail!(
+                "{at}: {b} billets, but the model loads {} ([billets] count of the meter's configuration)",
+                m.billets.count
+            );
+        }
+        if let Some(v) = r.rpm.filter(|&v| (v - rpm).abs() > 0.05) {
+            anyhow::bail!(
+                "{at}: {v} rpm, but the model's chain runs at {rpm:.2} rpm ([chain] speed_mps of the meter's configuration)"
+            );
+        }
+    }
+    Ok(())
+}
+
 /// Runs the table diagnosis and writes diagnosis.json, report.md, sq_vs_angle.svg/png, extension.toml.
 pub fn run(
     table: &Path,
@@ -117,6 +143,7 @@ pub fn run(
         canetwin_trial::read_conditions(table).with_context(|| format!("reading {}", table.display()))?
     };
     let m = &s.meter.config;
+    same_conditions(&rows, s)?;
     let fams = families(m.chain.bar_height_m, m.billets.length_m);
     let pb = progress::spinner(quiet, "table diagnosis");
     let mut say = |what: &str| pb.set_message(what.to_string());

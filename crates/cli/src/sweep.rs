@@ -173,15 +173,18 @@ fn summarise(
             "paper_physical_sq": phys, "paper_edem_sq": edem,
             "sq_error_vs_physical_pts": ep, "sq_error_vs_edem_pts": ee,
         }));
+        // Empty cells where unknown: no rates where a run counted no bar (their mean is not a number),
+        // no bar or billet count of 0.
+        let rate = |x: Real| Some(x).filter(|x| x.is_finite());
         rows.push(ConditionRow {
             source: "canetwin_dem".into(),
             angle_deg: ang,
-            billets: Some(base.config.billets.count),
+            billets: Some(base.config.billets.count).filter(|&b| b > 0),
             rpm: Some(base.config.chain.paper_rpm()),
-            sq: Some(m),
-            se: Some(mean(&se)),
-            sm: Some(mean(&sm)),
-            bars: Some(bars as u32),
+            sq: rate(m),
+            se: rate(mean(&se)),
+            sm: rate(mean(&sm)),
+            bars: Some(bars as u32).filter(|&b| b > 0),
             repeats: Some(rs.len() as u32),
         });
     }

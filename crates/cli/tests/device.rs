@@ -275,6 +275,17 @@ fn bad_input_fails_clearly() {
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("summary.json"));
     let o = bin().args(["sweep", "--angles", "97,200", "--out"]).arg(&out).output().unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("200"));
+    // A sweep whose runs count no bar (no billets) ends with empty cells where the rates are unknown,
+    // instead of failing to write its condition table.
+    let empty = out.join("empty");
+    let o = bin()
+        .args(["sweep", "--angles", "117", "--repeats", "1", "--billets", "0", "--end-time", "5", "--quiet", "--out"])
+        .arg(&empty)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows = canetwin_trial::read_conditions(empty.join("conditions.csv")).unwrap();
+    assert_eq!((rows[0].sq, rows[0].bars, rows[0].billets), (None, None, None));
     let o = bin().args(["sweep", "--angles", "117", "--jobs", "0", "--out"]).arg(&out).output().unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--jobs"));
 }

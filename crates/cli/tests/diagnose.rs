@@ -134,6 +134,16 @@ fn bad_trial_folders_and_flags_fail_cleanly() {
     }
     let o = bin().args(["diagnose", "--out"]).arg(d.join("o")).output().unwrap();
     assert!(!o.status.success(), "neither --trial nor --table");
+    // A condition table of another condition than the model's (its runs load 200 billets at 90 rpm).
+    let table = d.join("other.csv");
+    std::fs::write(
+        &table,
+        "source,angle_deg,billets,rpm,sq,se,sm,bars,repeats\np,97,200,90,0.43,,,,3\np,117,400,90,0.76,,,,3\n",
+    )
+    .unwrap();
+    let o = bin().args(["diagnose", "--quiet", "--table"]).arg(&table).arg("--out").arg(d.join("ot")).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("at 117°: 400 billets, but the model loads 200"), "{err}");
     for flag in ["--runs", "--check-runs"] {
         let o = bin()
             .args(["diagnose", "--trial"])

@@ -8,10 +8,11 @@ pub fn mean(v: &[Real]) -> Real {
     if v.is_empty() { Real::NAN } else { v.iter().sum::<Real>() / v.len() as Real }
 }
 
-/// Sample standard deviation (n − 1 in the denominator; 0 for one value, NaN when empty).
+/// Sample standard deviation (n − 1 in the denominator; 0 for one value unless it is NaN, NaN when empty).
 pub fn sample_sd(v: &[Real]) -> Real {
     match v.len() {
         0 => Real::NAN,
+        1 if v[0].is_nan() => Real::NAN,
         1 => 0.0,
         n => {
             let m = mean(v);

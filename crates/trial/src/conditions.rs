@@ -7,6 +7,7 @@
 
 use crate::TrialError;
 use crate::atomic::write_atomic;
+use crate::error::CellProblem;
 use crate::records::read_bytes;
 use crate::table::{Out, Table, num, opt_int, opt_num, same};
 use std::path::Path;
@@ -46,7 +47,7 @@ fn parse_conditions_bytes(path: &str, bytes: &[u8]) -> Result<Vec<ConditionRow>,
     let table = Table::parse(path, bytes, &CONDITION_COLUMNS, &CONDITION_COLUMNS)?;
     let mut rows = Vec::new();
     for c in table.rows() {
-        rows.push(ConditionRow {
+        let r = ConditionRow {
             source: c.str_req("source")?,
             angle_deg: c.f64_req("angle_deg")?,
             billets: c.u32_opt("billets")?,
@@ -56,7 +57,25 @@ fn parse_conditions_bytes(path: &str, bytes: &[u8]) -> Result<Vec<ConditionRow>,
             sm: c.rate_opt("sm")?,
             bars: c.u32_opt("bars")?,
             repeats: c.u32_opt("repeats")?,
-        });
+        };
+        let out = |column: &str, v: String, allowed| c.error(column, CellProblem::OutOfRange { text: v, allowed });
+        if !(r.angle_deg > 0.0 && r.angle_deg < 180.0) {
+            return Err(out("angle_deg", r.angle_deg.to_string(), "a chain angle in (0, 180) degrees"));
+        }
+        if let Some(v) = r.rpm.filter(|&v| v <= 0.0) {
+            return Err(out("rpm", v.to_string(), "> 0 rev/min (no bar is counted on a chain at rest)"));
+        }
+        for (column, v) in [("billets", r.billets), ("bars", r.bars), ("repeats", r.repeats)] {
+            if v == Some(0) {
+                return Err(out(column, "0".into(), "at least 1 (leave the cell empty where unknown)"));
+            }
+        }
+        if let (Some(q), Some(e), Some(m)) = (r.sq, r.se, r.sm)
+            && (q + e + m - 1.0).abs() > 0.02
+        {
+            return Err(c.error("sm", CellProblem::RatesDoNotSum { sum: q + e + m }));
+        }
+        rows.push(r);
     }
     Ok(rows)
 }

@@ -188,6 +188,19 @@ pub enum CellProblem {
         /// `[run] chain_start_s` of the trial, s.
         chain_start_s: f64,
     },
+    /// A value outside what the column admits.
+    OutOfRange {
+        /// The cell's text.
+        text: String,
+        /// What is admitted.
+        allowed: &'static str,
+    },
+    /// `sq`, `se` and `sm` all given but not summing to 1 (within 0.02, for rates rounded to whole
+    /// percent).
+    RatesDoNotSum {
+        /// sq + se + sm.
+        sum: f64,
+    },
     /// A rate that is not a fraction in `0..=1`.
     RateOutOfRange {
         /// The value given.
@@ -217,6 +230,10 @@ impl fmt::Display for CellProblem {
                 f,
                 "a bar counted at {t_s} s, before the chain started ([run] chain_start_s = {chain_start_s} s): the files' clocks disagree"
             ),
+            Self::OutOfRange { text, allowed } => write!(f, "`{text}` is out of range: {allowed}"),
+            Self::RatesDoNotSum { sum } => {
+                write!(f, "sq + se + sm = {sum}, not 1 (every counted bar has 0, 1–2 or 3+ billets)")
+            }
             Self::RateOutOfRange { value } => {
                 write!(f, "rate {value} is not a fraction in 0..=1 (rates are fractions, not percent)")
             }

@@ -26,7 +26,7 @@ fn rows() -> Vec<ConditionRow> {
             rpm: None,
             sq: Some(1.0 / 3.0),
             se: Some(0.0),
-            sm: Some(1.0),
+            sm: Some(2.0 / 3.0),
             bars: None,
             repeats: None,
         },
@@ -46,7 +46,7 @@ fn round_trip() {
     write_conditions(&p, &rows()).unwrap();
     let text = fs::read_to_string(&p).unwrap();
     assert_eq!(text.lines().next(), Some(HEADER));
-    assert_eq!(text.lines().nth(2), Some("x,97.5,,,0.3333333333333333,0,1,,"));
+    assert_eq!(text.lines().nth(2), Some("x,97.5,,,0.3333333333333333,0,0.6666666666666666,,"));
     assert_eq!(read_conditions(&p).unwrap(), rows());
     assert_eq!(conditions_to_csv(&rows()).unwrap(), text);
 }
@@ -90,6 +90,27 @@ fn rate_out_of_range() {
     assert_located(&e, "c.csv", 2, "se");
     let e = parse_conditions("c.csv", &format!("{HEADER}\np,117,200,90,0.5,0,1.5,,3\n")).unwrap_err();
     assert_located(&e, "c.csv", 2, "sm");
+}
+
+/// Values a count of rake bars cannot have: an angle no chain runs at, a chain at rest, zero billets, bars
+/// or repeats behind a rate, and rates of one set of bars that do not add up to 1.
+#[test]
+fn inadmissible_values() {
+    let cases = [
+        ("p,200,200,90,0.5,,,,3", "angle_deg"),
+        ("p,nan,200,90,0.5,,,,3", "angle_deg"),
+        ("p,117,200,0,0.5,,,,3", "rpm"),
+        ("p,117,0,90,0.5,,,,3", "billets"),
+        ("p,117,200,90,0.5,,,0,3", "bars"),
+        ("p,117,200,90,0.5,,,,0", "repeats"),
+        ("p,117,200,90,0.5,0.5,0.5,,3", "sm"),
+    ];
+    for (row, column) in cases {
+        let e = parse_conditions("c.csv", &format!("{HEADER}\np,117,200,90,0.5,,,,3\n{row}\n")).unwrap_err();
+        assert_located(&e, "c.csv", 3, column);
+    }
+    // Rates rounded to whole percent still add up.
+    assert!(parse_conditions("c.csv", &format!("{HEADER}\np,117,200,90,0.33,0.33,0.33,,3\n")).is_ok());
 }
 
 #[test]
