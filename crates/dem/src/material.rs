@@ -35,15 +35,15 @@ impl Material {
     }
 
     /// Checks physical admissibility; the error names the offending field.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidField> {
         if !(self.youngs_modulus_pa.is_finite() && self.youngs_modulus_pa > 0.0) {
-            return Err(format!("youngs_modulus_pa must be > 0 (got {})", self.youngs_modulus_pa));
+            return Err(InvalidField::new("youngs_modulus_pa", "must be > 0", self.youngs_modulus_pa));
         }
         if !(self.poisson.is_finite() && (-1.0..0.5).contains(&self.poisson)) {
-            return Err(format!("poisson must be in [-1, 0.5) (got {})", self.poisson));
+            return Err(InvalidField::new("poisson", "must be in [-1, 0.5)", self.poisson));
         }
         if !(self.density_kg_m3.is_finite() && self.density_kg_m3 > 0.0) {
-            return Err(format!("density_kg_m3 must be > 0 (got {})", self.density_kg_m3));
+            return Err(InvalidField::new("density_kg_m3", "must be > 0", self.density_kg_m3));
         }
         Ok(())
     }
@@ -64,17 +64,39 @@ pub struct PairParams {
 
 impl PairParams {
     /// Checks admissibility; the error names the offending field.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidField> {
         if !(self.restitution.is_finite() && self.restitution > 0.0 && self.restitution <= 1.0) {
-            return Err(format!("restitution must be in (0, 1] (got {})", self.restitution));
+            return Err(InvalidField::new("restitution", "must be in (0, 1]", self.restitution));
         }
         if !(self.static_friction.is_finite() && self.static_friction >= 0.0) {
-            return Err(format!("static_friction must be >= 0 (got {})", self.static_friction));
+            return Err(InvalidField::new("static_friction", "must be >= 0", self.static_friction));
         }
         if !(self.rolling_friction.is_finite() && self.rolling_friction >= 0.0) {
-            return Err(format!("rolling_friction must be >= 0 (got {})", self.rolling_friction));
+            return Err(InvalidField::new("rolling_friction", "must be >= 0", self.rolling_friction));
         }
         Ok(())
+    }
+}
+
+/// A field of [`Material`] or [`PairParams`] outside its admissible range; `Display` reads
+/// "`field` must be … (got value)".
+#[derive(Clone, Debug, PartialEq)]
+pub struct InvalidField {
+    /// The field's name, as in the configuration files (`poisson`, `restitution`, ...).
+    pub field: &'static str,
+    /// What is admitted and what was given.
+    pub message: String,
+}
+
+impl InvalidField {
+    fn new(field: &'static str, requirement: &str, got: Real) -> Self {
+        Self { field, message: format!("{field} {requirement} (got {got})") }
+    }
+}
+
+impl std::fmt::Display for InvalidField {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message)
     }
 }
 

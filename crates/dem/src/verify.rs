@@ -117,18 +117,16 @@ impl ImpactConfig {
             (None, None) => return Err(src.invalid("material", "needs youngs_modulus_pa or shear_modulus_pa")),
             _ => {}
         }
-        if let Err(m) = c.sphere_material().validate() {
-            // The message starts with the field that is wrong (E stands for the G it came from).
-            let field = match m.split_whitespace().next() {
-                Some("youngs_modulus_pa") if c.material.youngs_modulus_pa.is_none() => "shear_modulus_pa",
-                Some(f) => f,
-                None => "poisson",
+        if let Err(e) = c.sphere_material().validate() {
+            // E stands for the G it came from.
+            let field = match e.field {
+                "youngs_modulus_pa" if c.material.youngs_modulus_pa.is_none() => "shear_modulus_pa",
+                f => f,
             };
-            return Err(src.invalid(&format!("material.{field}"), m));
+            return Err(src.invalid(&format!("material.{field}"), e.message));
         }
-        if let Err(m) = c.pair_params().validate() {
-            let key = m.split_whitespace().next().unwrap_or("");
-            return Err(src.invalid(&format!("contact.{key}"), m));
+        if let Err(e) = c.pair_params().validate() {
+            return Err(src.invalid(&format!("contact.{}", e.field), e.message));
         }
         Ok(c)
     }

@@ -505,23 +505,18 @@ fn check_common(
         "billets.length_m",
         "must exceed the largest diameter for a multi-sphere billet",
     )?;
-    // The messages start with the field that is wrong; these files give G, from which E is derived.
+    // These files give G, from which E is derived.
     for (name, m) in [("materials.billet", &mats.billet), ("materials.steel", &mats.steel)] {
         if let Err(e) = m.material().validate() {
-            let field = match e.split_whitespace().next() {
-                Some("youngs_modulus_pa") => "shear_modulus_pa",
-                Some(f) => f,
-                None => "poisson",
-            };
-            return Err(src.invalid(&format!("{name}.{field}"), e));
+            let field = if e.field == "youngs_modulus_pa" { "shear_modulus_pa" } else { e.field };
+            return Err(src.invalid(&format!("{name}.{field}"), e.message));
         }
     }
     for (name, p) in
         [("contact.billet_billet", &contact.billet_billet), ("contact.billet_steel", &contact.billet_steel)]
     {
         if let Err(e) = p.validate() {
-            let field = e.split_whitespace().next().unwrap_or("restitution");
-            return Err(src.invalid(&format!("{name}.{field}"), e));
+            return Err(src.invalid(&format!("{name}.{}", e.field), e.message));
         }
     }
     Ok(())
