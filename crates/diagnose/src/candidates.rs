@@ -5,8 +5,8 @@ use crate::data::DriveSeries;
 use crate::data::{Bar, Observed};
 use crate::fill::{FillContext, log_likelihood};
 use crate::signals::{
-    HallStats, Spectrum, Tone, TonePeriodogram, bar_lines, hall_log_likelihood, hall_stats, leakage_estimate,
-    pressure_level,
+    BAR_LINE_REMOVED_HZ, BarPhase, HallStats, Spectrum, Tone, TonePeriodogram, bar_lines, hall_log_likelihood,
+    hall_stats, leakage_estimate, pressure_level,
 };
 use crate::sim::Reference;
 use canetwin_meter::extensions::{
@@ -48,6 +48,8 @@ pub struct View {
     pub rpm: f64,
     /// The pressure's level (Pa), its standard error (Pa), blocks ([`crate::signals::pressure_level`]).
     pub level: Option<(f64, f64, usize)>,
+    /// The bars' phase through this part ([`BarPhase`]: their lines are taken out of the tone search).
+    pub bar_phase: Option<BarPhase>,
     /// The drive's log in this part (for the whole-record tone search, [`View::tone`]).
     pub drive: Option<DriveSeries>,
     /// The billets' measured angle of repose, one per repeat (degrees; the whole trial's in every part:
@@ -72,7 +74,10 @@ impl View {
         let spectrum = o.drive.as_ref().map(|d| Spectrum::welch(&d.pressure_pa, d.dt_s)).filter(|s| s.segments > 0);
         let leakage = o.drive.as_ref().map(|d| leakage_estimate(d, hydraulics.0, hydraulics.1)).filter(|l| l.2 >= 3);
         let level = o.drive.as_ref().and_then(pressure_level);
+        let (times, indices): (Vec<f64>, Vec<u32>) = o.bars.iter().map(|b| (b.t_s, b.bar_index)).unzip();
+        let bar_phase = BarPhase::of(&times, &indices, obs.rake_bars);
         Self {
+            bar_phase,
             hall: hall_stats(&o),
             spectrum,
             leakage,
@@ -94,24 +99,38 @@ impl View {
 
     /// The whole-record periodogram of this part's pressure, the stalls left out.
     pub fn tone_periodogram(&self) -> Option<TonePeriodogram> {
-        TonePeriodogram::of(self.drive.as_ref()?, &self.hall.stalls)
+        TonePeriodogram::of(self.drive.as_ref()?, &self.hall.stalls, self.bar_phase.as_ref())
     }
 
     /// What a tone search of `pg` (this part's) leaves alone: the harmonics of the bars' passing
-    /// ([`bar_lines`]; the tooth frequency among them), at the bar frequency `pg` shows (its line at the
-    /// tooth frequency within 2 % of the speed's: at 90 rpm the twin's bars, DEM and surrogate alike,
-    /// pass at 4.110 Hz, 0.4 % below z·n/60 over 4 links), and `explained` with its harmonics (folded into the band) and their sidebands at up
+    /// ([`bar_lines`]; the tooth frequency among them). Where the counted bars give their phase, `pg` has
+    /// their lines taken out and only ±[`BAR_LINE_REMOVED_HZ`] around them is left, at the bars' own mean
+    /// rate; else ±0.05 Hz at the bar frequency `pg` shows (its line at the tooth frequency within 2 % of
+    /// the speed's: at 90 rpm the twin's bars, DEM and surrogate alike, pass at 4.110 Hz, 0.4 % below
+    /// z·n/60 over 4 links). And `explained` with its harmonics (folded into the band) and their sidebands at up
     /// to ± four bar frequencies, 0.05 Hz either side: the bars raking through a shaken bed modulate its
     /// ripple (DEM, 1.5 mm at 20 Hz: tones at 11.78, 15.89, 20.00 and 24.11 Hz, the lower ones raised by
     /// the drive's resonance near 11 Hz), so the strongest tone may be a sideband, and a fitted ripple
     /// accounts for all of them.
     pub fn tone_avoid(&self, model: &Model<'_>, pg: &TonePeriodogram, explained: Option<f64>) -> Vec<(f64, f64)> {
-        let nominal = bar_passing_hz(model, self.rpm);
-        let links_per_bar = f64::from(model.links) / f64::from(model.rake_bars.max(1));
-        let tooth = nominal * links_per_bar;
-        let bar_hz =
-            pg.near(tooth, 0.02 * tooth).filter(|t| t.p_value < 1e-3).map_or(nominal, |t| t.f_hz / links_per_bar);
-        let mut avoid = bar_lines(bar_hz);
+        let (bar_hz, mut avoid) = match &self.bar_phase {
+            // The periodogram has the bars' lines taken out: only what a block's fit cannot tell from
+            // them is left alone.
+            Some(phase) => {
+                let bar_hz = phase.mean_rate_hz();
+                (bar_hz, bar_lines(bar_hz).into_iter().map(|(f, _)| (f, BAR_LINE_REMOVED_HZ)).collect())
+            }
+            None => {
+                let nominal = bar_passing_hz(model, self.rpm);
+                let links_per_bar = f64::from(model.links) / f64::from(model.rake_bars.max(1));
+                let tooth = nominal * links_per_bar;
+                let bar_hz = pg
+                    .near(tooth, 0.02 * tooth)
+                    .filter(|t| t.p_value < 1e-3)
+                    .map_or(nominal, |t| t.f_hz / links_per_bar);
+                (bar_hz, bar_lines(bar_hz))
+            }
+        };
         if let (Some(f0), Some(d)) = (explained, &self.drive) {
             let nyquist = 0.5 / d.dt_s;
             for h in 1..=8 {

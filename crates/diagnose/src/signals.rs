@@ -208,20 +208,29 @@ impl TonePeriodogram {
     /// Width of the blocks that share a floor (Hz).
     const BLOCK_HZ: f64 = 0.01;
 
-    /// The periodogram of `d`'s pressure, the stalls `exclude_s` (s) left out. `None` without 1000
-    /// samples.
-    pub fn of(d: &DriveSeries, exclude_s: &[f64]) -> Option<Self> {
+    /// The periodogram of `d`'s pressure, the stalls `exclude_s` (s) left out, and with `bars` the
+    /// bars' own lines taken out ([`remove_bar_lines`] over the band). `None` without 1000 samples.
+    pub fn of(d: &DriveSeries, exclude_s: &[f64], bars: Option<&BarPhase>) -> Option<Self> {
         let n = d.pressure_pa.len();
         if n < 1000 || d.dt_s.is_nan() || d.dt_s <= 0.0 {
             return None;
         }
         let (keep, mean) = away_from_stalls(d, exclude_s);
+        let residual;
+        let pressure: &[f64] = match bars {
+            Some(b) => {
+                let turning: Vec<bool> = keep.iter().zip(&d.rpm).map(|(&k, &r)| k && r > 1.0).collect();
+                residual = remove_bar_lines(&d.t_s, &d.pressure_pa, &b.at_samples(d), &turning, TONE_BAND_HZ.1 + 1.0);
+                &residual
+            }
+            None => &d.pressure_pa,
+        };
         let len = (2 * n).next_power_of_two();
         let mut buf: Vec<rustfft::num_complex::Complex<f64>> = (0..len)
             .map(|i| {
                 let x = if i < n && keep[i] {
                     let w = 0.5 - 0.5 * (std::f64::consts::TAU * i as f64 / (n - 1) as f64).cos();
-                    (d.pressure_pa[i] - mean) * w
+                    (pressure[i] - mean) * w
                 } else {
                     0.0
                 };
@@ -302,6 +311,173 @@ pub fn bar_lines(bar_hz: f64) -> Vec<(f64, f64)> {
 
 /// Samples this close to a stall are left out of a [`tone`] and a [`TonePeriodogram`] (s).
 pub const TONE_GUARD_S: f64 = 3.0;
+
+/// The chain's travel in bar pitches, from the counted bars: the pitches passed since the first bar at
+/// each bar's time (a step is the bar indices' difference modulo the bars on the chain, a whole loop
+/// where an index follows itself), and between and beyond the bars the wheel's turning
+/// ([`DriveSeries::rpm`] integrated) in proportion. The bars' load repeats with this phase, not with
+/// time: the speed loop lets the speed wander by a few tenths of a per cent, which spreads the bars'
+/// harmonics over 0.005–0.02 Hz in 600 s, and in their phase they stay lines however the speed moved.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BarPhase {
+    /// Times of the counted bars (s), increasing.
+    t_s: Vec<f64>,
+    /// Pitches passed at each since the first.
+    pitches: Vec<f64>,
+}
+
+impl BarPhase {
+    /// From bars crossing the counting line at `t_s` (s, increasing) with indices `bar_index` on a
+    /// chain of `rake_bars`. `None` with fewer than two bars or times that do not increase.
+    pub fn of(t_s: &[f64], bar_index: &[u32], rake_bars: u32) -> Option<Self> {
+        if t_s.len() < 2 || t_s.len() != bar_index.len() || rake_bars == 0 {
+            return None;
+        }
+        let b = i64::from(rake_bars);
+        let mut pitches = Vec::with_capacity(t_s.len());
+        let mut p = 0.0;
+        pitches.push(p);
+        for k in 1..t_s.len() {
+            if t_s[k].partial_cmp(&t_s[k - 1]) != Some(std::cmp::Ordering::Greater) {
+                return None;
+            }
+            let step = (i64::from(bar_index[k]) - i64::from(bar_index[k - 1])).rem_euclid(b);
+            p += if step == 0 { b } else { step } as f64;
+            pitches.push(p);
+        }
+        Some(Self { t_s: t_s.to_vec(), pitches })
+    }
+
+    /// The bars' mean passing rate over their span (Hz).
+    pub fn mean_rate_hz(&self) -> f64 {
+        let m = self.t_s.len();
+        (self.pitches[m - 1] - self.pitches[0]) / (self.t_s[m - 1] - self.t_s[0])
+    }
+
+    /// The phase (pitches) at each sample of `d`: between two bars in proportion to the wheel's turning
+    /// between them (in proportion to time where the log shows none), before the first and after the last
+    /// bar the turning times the pitches per turn over the bars' span. NaN where neither tells.
+    pub fn at_samples(&self, d: &DriveSeries) -> Vec<f64> {
+        let n = d.t_s.len();
+        // Revolutions of the wheel at each sample (trapezoids).
+        let mut revs = vec![0.0; n];
+        for i in 1..n {
+            let (a, b) = (d.rpm[i - 1], d.rpm[i]);
+            let step = 0.5 * (a + b) / 60.0 * (d.t_s[i] - d.t_s[i - 1]);
+            revs[i] = revs[i - 1] + if step.is_finite() { step.max(0.0) } else { 0.0 };
+        }
+        let revs_at = |t: f64| -> f64 {
+            let i = d.t_s.partition_point(|&x| x <= t);
+            if i == 0 || i >= n {
+                return revs[i.min(n.saturating_sub(1))];
+            }
+            let (ta, tb) = (d.t_s[i - 1], d.t_s[i]);
+            let w = if tb > ta { (t - ta) / (tb - ta) } else { 1.0 };
+            revs[i - 1] + w * (revs[i] - revs[i - 1])
+        };
+        let bar_revs: Vec<f64> = self.t_s.iter().map(|&t| revs_at(t)).collect();
+        let m = self.t_s.len();
+        let span_revs = bar_revs[m - 1] - bar_revs[0];
+        let per_rev = if span_revs > 0.0 { (self.pitches[m - 1] - self.pitches[0]) / span_revs } else { f64::NAN };
+        (0..n)
+            .map(|i| {
+                let t = d.t_s[i];
+                let k = self.t_s.partition_point(|&x| x <= t);
+                if k == 0 {
+                    self.pitches[0] - (bar_revs[0] - revs[i]) * per_rev
+                } else if k >= m {
+                    self.pitches[m - 1] + (revs[i] - bar_revs[m - 1]) * per_rev
+                } else {
+                    let (dr, dp) = (bar_revs[k] - bar_revs[k - 1], self.pitches[k] - self.pitches[k - 1]);
+                    let w = if dr > 0.0 {
+                        (revs[i] - bar_revs[k - 1]) / dr
+                    } else {
+                        (t - self.t_s[k - 1]) / (self.t_s[k] - self.t_s[k - 1])
+                    };
+                    self.pitches[k - 1] + w.clamp(0.0, 1.0) * dp
+                }
+            })
+            .collect()
+    }
+}
+
+/// Length of the blocks over which [`remove_bar_lines`] fits the bars' harmonics (s): their strength
+/// follows what the bars carry, which changes with the box's level over minutes.
+pub const BAR_LINE_BLOCK_S: f64 = 100.0;
+
+/// How close to a harmonic of the bars a tone search of a periodogram with the bars' lines taken out
+/// ([`remove_bar_lines`]) still leaves a line alone (Hz): about one cycle per [`BAR_LINE_BLOCK_S`], where
+/// a line that keeps its own time is taken out with the bars'. Without the bars' phase the search leaves
+/// 0.05 Hz either side ([`bar_lines`]).
+pub const BAR_LINE_REMOVED_HZ: f64 = 0.01;
+
+/// `x` (samples at the times `t_s` (s), at phases `phase` (pitches, [`BarPhase::at_samples`])) with what
+/// repeats with the bars' passing taken out: its harmonics up to `max_hz` (at the bars' mean rate),
+/// fitted by least squares (with a constant) over the samples `keep` marks, block by block of about
+/// [`BAR_LINE_BLOCK_S`]. What keeps its own time, like a shaken box's ripple, stays: over a block it
+/// drifts against the bars' phase by (its frequency's distance from the harmonic) × the block's length
+/// in cycles, so it is taken out only within about one cycle per block of a harmonic.
+pub fn remove_bar_lines(t_s: &[f64], x: &[f64], phase: &[f64], keep: &[bool], max_hz: f64) -> Vec<f64> {
+    let n = x.len();
+    let mut out = x.to_vec();
+    let usable: Vec<usize> = (0..n).filter(|&i| keep[i] && phase[i].is_finite() && x[i].is_finite()).collect();
+    if usable.len() < 100 {
+        return out;
+    }
+    let (i0, i1) = (usable[0], usable[usable.len() - 1]);
+    let span_s = t_s[i1] - t_s[i0];
+    let rate = (phase[i1] - phase[i0]) / span_s.max(1e-9);
+    if !(rate > 0.0) {
+        return out;
+    }
+    let harmonics = ((max_hz / rate).floor() as usize).clamp(1, 64);
+    let blocks = ((span_s / BAR_LINE_BLOCK_S).round() as usize).max(1);
+    let dim = 2 * harmonics + 1;
+    let basis = |p: f64, row: &mut Vec<f64>| {
+        row.clear();
+        row.push(1.0);
+        let w = std::f64::consts::TAU * p;
+        for k in 1..=harmonics {
+            let (s, c) = (w * k as f64).sin_cos();
+            row.push(c);
+            row.push(s);
+        }
+    };
+    let mut row = Vec::with_capacity(dim);
+    for b in 0..blocks {
+        let (lo, hi) = (t_s[i0] + span_s * b as f64 / blocks as f64, t_s[i0] + span_s * (b + 1) as f64 / blocks as f64);
+        let last = b + 1 == blocks;
+        let in_block = |t: f64| t >= lo && (t < hi || last && t <= hi);
+        let mut ata = nalgebra::DMatrix::<f64>::zeros(dim, dim);
+        let mut atb = nalgebra::DVector::<f64>::zeros(dim);
+        let mut used = 0usize;
+        for &i in usable.iter().filter(|&&i| in_block(t_s[i])) {
+            basis(phase[i], &mut row);
+            for r in 0..dim {
+                atb[r] += row[r] * x[i];
+                for c in 0..=r {
+                    ata[(r, c)] += row[r] * row[c];
+                }
+            }
+            used += 1;
+        }
+        if used < 4 * dim {
+            continue;
+        }
+        for r in 0..dim {
+            for c in r + 1..dim {
+                ata[(r, c)] = ata[(c, r)];
+            }
+        }
+        let Some(coef) = ata.cholesky().map(|ch| ch.solve(&atb)) else { continue };
+        // Every sample of the block with a phase, kept or not (the stalls' are set to the mean later).
+        for i in (0..n).filter(|&i| phase[i].is_finite() && in_block(t_s[i])) {
+            basis(phase[i], &mut row);
+            out[i] -= (1..dim).map(|r| coef[r] * row[r]).sum::<f64>();
+        }
+    }
+    out
+}
 
 /// P(X ≥ k) for X Poisson with mean `mu`.
 pub fn poisson_upper(k: usize, mu: f64) -> f64 {
@@ -657,7 +833,8 @@ mod tests {
                 .collect(),
             t_s: t.clone(),
         };
-        let scan = |d: DriveSeries, avoid: &[(f64, f64)]| TonePeriodogram::of(&d, &[]).and_then(|pg| pg.best(avoid));
+        let scan =
+            |d: DriveSeries, avoid: &[(f64, f64)]| TonePeriodogram::of(&d, &[], None).and_then(|pg| pg.best(avoid));
         let found = scan(with(1000.0, 23.31), &[]).expect("samples");
         assert!((found.f_hz - 23.31).abs() < 0.002, "{found:?}");
         assert!(found.p_value < 1e-4, "{found:?}");
@@ -667,6 +844,95 @@ mod tests {
         assert!((avoided.f_hz - 23.31).abs() > 0.2 && avoided.p_value > 0.01, "{avoided:?}");
         let lines = bar_lines(4.125);
         assert!((lines[0].0 - 4.125).abs() < 1e-12 && (lines[3].0 - 16.5).abs() < 1e-12, "{lines:?}");
+    }
+
+    /// The bars' phase counts a skipped bar index as two pitches and an index that follows itself as a
+    /// whole loop, and follows the wheel between and beyond the bars.
+    #[test]
+    fn the_bar_phase_follows_the_indices_and_the_wheel() {
+        assert!(BarPhase::of(&[1.0], &[0], 10).is_none());
+        assert!(BarPhase::of(&[1.0, 1.0], &[0, 1], 10).is_none(), "times must increase");
+        let p = BarPhase::of(&[1.0, 2.0, 3.0, 4.0], &[8, 9, 1, 1], 10).unwrap();
+        assert_eq!(p.pitches, vec![0.0, 1.0, 3.0, 13.0]);
+        // The wheel turns at 60 rpm from t = 0.5 s to 2.5 s and at 120 rpm after: between the bars the
+        // phase goes with the turning, not the time, and beyond them with the span's pitches per turn.
+        let t: Vec<f64> = (0..=500).map(|i| f64::from(i) * 0.01).collect();
+        let rpm: Vec<f64> = t
+            .iter()
+            .map(|&t| {
+                if t < 0.5 {
+                    0.0
+                } else if t < 2.5 {
+                    60.0
+                } else {
+                    120.0
+                }
+            })
+            .collect();
+        let d = DriveSeries { dt_s: 0.01, pressure_pa: vec![0.0; t.len()], valve: vec![0.0; t.len()], rpm, t_s: t };
+        let two = BarPhase::of(&[1.0, 3.0], &[0, 1], 10).unwrap();
+        let ph = two.at_samples(&d);
+        // 2.5 turns between the bars (1.0 → 2.5 s at 1 rev/s, 2.5 → 3.0 s at 2 rev/s), so 0.4 pitches a
+        // turn; the trapezoids across the steps of the speed add up to 0.005 turns.
+        assert!((ph[250] - 1.5 / 2.5).abs() < 0.005, "{}", ph[250]);
+        assert!((ph[400] - (1.0 + 2.0 / 2.5)).abs() < 0.005, "{}", ph[400]);
+        assert!((ph[50] + 0.5 / 2.5).abs() < 0.005 && (ph[0] - ph[50]).abs() < 0.005, "{} {}", ph[0], ph[50]);
+    }
+
+    /// Bar lines 30/k kPa at the first nine harmonics of a bar rate that wanders by ±0.3 % hide a 1-kPa
+    /// tone 0.03 Hz from the third from a search that leaves 0.05 Hz either side of each harmonic; with
+    /// the lines taken out in the bars' phase it is found within a bin, with the bars' lines left
+    /// alone only 0.01 Hz either side, and without it nothing near the lines stands out.
+    #[test]
+    fn the_bars_lines_are_taken_out_in_their_phase() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
+        let n = 60_000;
+        let dt = 0.01;
+        let t: Vec<f64> = (0..n).map(|i| i as f64 * dt).collect();
+        let rate = |t: f64| 4.11 * (1.0 + 0.003 * (std::f64::consts::TAU * 0.05 * t).sin());
+        let mut phase = vec![0.0; n];
+        for i in 1..n {
+            phase[i] = phase[i - 1] + 0.5 * (rate(t[i - 1]) + rate(t[i])) * dt;
+        }
+        // The bars cross the counting line where the phase passes a whole number.
+        let (mut bt, mut bi) = (Vec::new(), Vec::new());
+        for i in 1..n {
+            if phase[i].floor() > phase[i - 1].floor() {
+                let w = (phase[i].floor() - phase[i - 1]) / (phase[i] - phase[i - 1]);
+                bt.push(t[i - 1] + w * dt);
+                bi.push(phase[i].floor() as u32 % 10);
+            }
+        }
+        let noise: Vec<f64> = (0..n).map(|_| 2e4 * rng.sample::<f64, _>(rand_distr::StandardNormal)).collect();
+        let with = |a: f64| DriveSeries {
+            dt_s: dt,
+            valve: vec![0.5; n],
+            rpm: t.iter().map(|&t| rate(t) * 60.0 / 2.75).collect(),
+            pressure_pa: (0..n)
+                .map(|i| {
+                    let lines: f64 = (1..=9)
+                        .map(|k| 3e4 / k as f64 * (std::f64::consts::TAU * k as f64 * phase[i] + k as f64).cos())
+                        .sum();
+                    4e5 + lines + a * (std::f64::consts::TAU * 12.30 * t[i]).sin() + noise[i]
+                })
+                .collect(),
+            t_s: t.clone(),
+        };
+        let bars = BarPhase::of(&bt, &bi, 10).unwrap();
+        assert!((bars.mean_rate_hz() - 4.11).abs() < 0.001, "{}", bars.mean_rate_hz());
+        let removed: Vec<(f64, f64)> = bar_lines(4.11).iter().map(|&(f, _)| (f, BAR_LINE_REMOVED_HZ)).collect();
+        let raw = TonePeriodogram::of(&with(1000.0), &[], None).unwrap().best(&bar_lines(4.11)).unwrap();
+        assert!((raw.f_hz - 12.30).abs() > 0.04, "{raw:?}");
+        let found = TonePeriodogram::of(&with(1000.0), &[], Some(&bars)).unwrap().best(&removed).unwrap();
+        assert!((found.f_hz - 12.30).abs() < 0.002 && found.p_value < 1e-4, "{found:?}");
+        let none = TonePeriodogram::of(&with(0.0), &[], Some(&bars)).unwrap();
+        assert!(none.best(&removed).unwrap().p_value > 0.01, "{:?}", none.best(&removed));
+        // The lines themselves are gone to the noise's level.
+        for k in 2..=9 {
+            let at = none.near(4.11 * k as f64, 0.02).unwrap();
+            assert!(at.ratio < 15.0, "harmonic {k}: {at:?}");
+        }
     }
 
     /// Stalls are counted once each (the surge after one is part of it, and so is a second within 2 s),
