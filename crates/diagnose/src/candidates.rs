@@ -28,6 +28,11 @@ pub const BOX_NOMINAL_HZ: f64 = 20.0;
 /// over the band's bins.
 pub const BOX_TONE_P: f64 = 1e-3;
 
+/// Failing a tone at [`BOX_TONE_P`] and a Welch line ([`BOX_LINE_Z`]), a box vibration still takes its
+/// frequency from the strongest tone where it is significant at this level over the band's bins: the
+/// frequency is the candidate's parameter, not a test, and the band's best guess beats the nominal one.
+pub const BOX_WEAK_TONE_P: f64 = 0.05;
+
 /// Failing such a tone, how far above the reference runs (z, on the log scale of the line ratio) the Welch
 /// spectrum's strongest line in the vibration band must stand to give a box vibration's frequency: over
 /// the band's ~150 bins, a baseline run shows one that high about once in 200.
@@ -250,7 +255,7 @@ impl Model<'_> {
 
     /// The log-likelihood of `view`'s counts under `ext`, with its angle of repose's
     /// ([`Model::repose_ll`]): what a fill candidate is fitted to.
-    fn fill_ll(&self, view: &View, ext: &Extensions) -> f64 {
+    pub fn fill_ll(&self, view: &View, ext: &Extensions) -> f64 {
         log_likelihood(&view.bars, &self.fill.all_probabilities(&view.bars, ext)) + self.repose_ll(view, ext)
     }
 
@@ -393,11 +398,15 @@ pub fn fit_all(model: &Model<'_>, view: &View) -> Vec<Candidate> {
         let f_hz = effect
             .ripple
             .and_then(|_| {
-                view.tone(model, None).filter(|t| t.p_value < BOX_TONE_P).map(|t| t.f_hz).or_else(|| {
-                    let tooth_hz = f64::from(model.teeth) * view.rpm / 60.0;
-                    let (f, _, gain) = best_line(view, model.reference, tooth_hz, bar_passing_hz(model, view.rpm));
-                    f.filter(|_| gain > 0.5 * BOX_LINE_Z * BOX_LINE_Z)
-                })
+                let tone = view.tone(model, None);
+                tone.filter(|t| t.p_value < BOX_TONE_P)
+                    .map(|t| t.f_hz)
+                    .or_else(|| {
+                        let tooth_hz = f64::from(model.teeth) * view.rpm / 60.0;
+                        let (f, _, gain) = best_line(view, model.reference, tooth_hz, bar_passing_hz(model, view.rpm));
+                        f.filter(|_| gain > 0.5 * BOX_LINE_Z * BOX_LINE_Z)
+                    })
+                    .or_else(|| tone.filter(|t| t.p_value < BOX_WEAK_TONE_P).map(|t| t.f_hz))
             })
             .unwrap_or(BOX_NOMINAL_HZ);
         let w2 = (std::f64::consts::TAU * f_hz).powi(2);

@@ -520,6 +520,11 @@ pub fn diagnose_trial(
         candidates.sort_by(|a, b| a.score.total_cmp(&b.score));
         d.candidates = candidates.clone();
     }
+    // A box vibration whose frequency a line gave: the line's strength measures its amplitude as well.
+    for c in candidates.iter_mut().filter(|c| c.mechanism == "box_vibration") {
+        refine_box_vibration(setup, &model, &obs, &view, c, opts)?;
+    }
+    d.candidates = candidates.clone();
     let Some(best) = candidates.first().filter(|c| c.score < STRONG_BIC).cloned() else {
         d.verdict = Verdict::UnexplainedDiscrepancy;
         d.unexplained = significant;
@@ -704,6 +709,74 @@ fn refine_rig_vibration(
         }
         probe = Reference::of_extension(setup, obs, &best.ext, 2, opts.seed)?;
     }
+    Ok(())
+}
+
+/// Runs of the extended twin that measure a box vibration's line ([`refine_box_vibration`]).
+pub const BOX_PROBE_RUNS: usize = 4;
+
+/// A box vibration's peak acceleration from the counts and its line together. Its ripple's force grows
+/// with the amplitude, and so with Γ at the fitted frequency, so the line's strength in the extended
+/// twin at the counts' Γ (the mean over [`BOX_PROBE_RUNS`] runs, on seeds after the checks', of the
+/// lock-in's power less its noise's) sets what Γ each line strength implies, and the data's line
+/// (Rician: its amplitude over the noise of the lock-in ([`signals::tone`])) adds its likelihood to the
+/// counts'. The score stays the counts' (the ranking among the fill mechanisms, which have no line, is
+/// theirs); only Γ, the amplitude and Γ's uncertainty are refined. Nothing changes where the frequency
+/// is the nominal one (no line gave it) or the twin's runs show no line.
+fn refine_box_vibration(
+    setup: &SimSetup,
+    model: &Model<'_>,
+    obs: &Observed,
+    view: &View,
+    c: &mut Candidate,
+    opts: &Options,
+) -> Result<(), DiagnoseError> {
+    use canetwin_meter::extensions::{BoxVibration, vibration_g};
+    use rayon::prelude::*;
+    let Some(bv) = c.ext.box_vibration.clone() else { return Ok(()) };
+    let g_fit = vibration_g(bv.amplitude_m, bv.frequency_hz);
+    if bv.frequency_hz == candidates::BOX_NOMINAL_HZ || !(g_fit > 0.0) {
+        return Ok(());
+    }
+    let f = bv.frequency_hz;
+    let Some((line_pa, noise_pa)) = view.drive.as_ref().and_then(|d| signals::tone(d, f, &view.hall.stalls)) else {
+        return Ok(());
+    };
+    let (pitch, teeth, magnets) = defaults(setup);
+    let seed0 = opts.seed.wrapping_add((opts.runs + opts.check_runs) as u64);
+    let probes: Vec<Option<(f64, f64)>> = (0..BOX_PROBE_RUNS)
+        .into_par_iter()
+        .map(|r| {
+            let t = setup.simulate(obs, &c.ext, seed0 + r as u64)?;
+            let o = Observed::from_trial(&t, teeth, pitch, magnets);
+            Ok(o.drive.as_ref().and_then(|d| signals::tone(d, f, &signals::hall_stats(&o).stalls)))
+        })
+        .collect::<Result<_, DiagnoseError>>()?;
+    let probes: Vec<(f64, f64)> = probes.into_iter().flatten().collect();
+    if probes.is_empty() {
+        return Ok(());
+    }
+    let nu2 = probes.iter().map(|(a, n)| a * a - n * n).sum::<f64>() / probes.len() as f64;
+    if !(nu2 > 0.0 && noise_pa > 0.0) {
+        return Ok(());
+    }
+    let per_g = nu2.sqrt() / g_fit;
+    let sigma = noise_pa / std::f64::consts::SQRT_2;
+    let w2 = (std::f64::consts::TAU * f).powi(2);
+    let mk = |g: f64| Extensions {
+        box_vibration: Some(BoxVibration { amplitude_m: g * canetwin_meter::extensions::G / w2, frequency_hz: f }),
+        ..Default::default()
+    };
+    let (g, _, se) = candidates::maximise(
+        |g| model.fill_ll(view, &mk(g)) + signals::rice_ln_pdf(line_pa, per_g * g, sigma),
+        0.0,
+        8.0,
+    );
+    c.ext = mk(g);
+    c.parameters.insert("acceleration_g".into(), g);
+    c.parameters.insert("amplitude_m".into(), g * canetwin_meter::extensions::G / w2);
+    c.uncertainty.insert("acceleration_g".into(), se);
+    c.uncertainty.insert("amplitude_m".into(), se * canetwin_meter::extensions::G / w2);
     Ok(())
 }
 

@@ -479,6 +479,35 @@ pub fn remove_bar_lines(t_s: &[f64], x: &[f64], phase: &[f64], keep: &[bool], ma
     out
 }
 
+/// ln I₀(x), the modified Bessel function of the first kind and order 0, for x ≥ 0 (Abramowitz & Stegun
+/// 9.8.1 and 9.8.2: relative error below 2e-7).
+pub fn ln_bessel_i0(x: f64) -> f64 {
+    let x = x.abs();
+    if x <= 3.75 {
+        let t = (x / 3.75).powi(2);
+        let p = 1.0
+            + t * (3.515_622_9
+                + t * (3.089_942_4 + t * (1.206_749_2 + t * (0.265_973_2 + t * (0.036_076_8 + t * 0.004_581_3)))));
+        p.ln()
+    } else {
+        let u = 3.75 / x;
+        let p = 0.398_942_28
+            + u * (0.013_285_92
+                + u * (0.002_253_19
+                    + u * (-0.001_575_65
+                        + u * (0.009_162_81
+                            + u * (-0.020_577_06 + u * (0.026_355_37 + u * (-0.016_476_33 + u * 0.003_923_77)))))));
+        x - 0.5 * x.ln() + p.ln()
+    }
+}
+
+/// The log-density of a lock-in amplitude `a` (≥ 0) of a line of amplitude `nu` in Gaussian noise of
+/// standard deviation `sigma` per component (the Rice distribution; Rayleigh at `nu` = 0).
+pub fn rice_ln_pdf(a: f64, nu: f64, sigma: f64) -> f64 {
+    let s2 = sigma * sigma;
+    (a / s2).ln() - (a * a + nu * nu) / (2.0 * s2) + ln_bessel_i0(a * nu / s2)
+}
+
 /// P(X ≥ k) for X Poisson with mean `mu`.
 pub fn poisson_upper(k: usize, mu: f64) -> f64 {
     if k == 0 {
@@ -933,6 +962,24 @@ mod tests {
             let at = none.near(4.11 * k as f64, 0.02).unwrap();
             assert!(at.ratio < 15.0, "harmonic {k}: {at:?}");
         }
+    }
+
+    /// ln I₀ against tabulated values (A&S table 9.8), and the Rice density integrates to 1 and is the
+    /// Rayleigh density without a line.
+    #[test]
+    fn the_rice_density_is_normalised() {
+        for (x, i0) in
+            [(0.0, 1.0), (1.0, 1.266_065_878), (3.75, 9.118_945_860), (5.0, 27.239_871_82), (10.0, 2815.716_628)]
+        {
+            assert!((ln_bessel_i0(x) - f64::ln(i0)).abs() < 5e-7, "{x}: {} against {}", ln_bessel_i0(x), f64::ln(i0));
+        }
+        for nu in [0.0, 0.5, 3.0, 20.0] {
+            let h = 1e-3;
+            let total: f64 = (1..60_000).map(|i| rice_ln_pdf(i as f64 * h, nu, 1.3).exp() * h).sum();
+            assert!((total - 1.0).abs() < 1e-3, "nu {nu}: {total}");
+        }
+        let rayleigh = |a: f64, s: f64| (a / (s * s)).ln() - a * a / (2.0 * s * s);
+        assert!((rice_ln_pdf(2.0, 0.0, 1.3) - rayleigh(2.0, 1.3)).abs() < 1e-12);
     }
 
     /// Stalls are counted once each (the surge after one is part of it, and so is a second within 2 s),
