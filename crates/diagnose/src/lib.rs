@@ -10,7 +10,8 @@
 //!    is known. Each counted bar's count distribution is the surrogate's, conditioned on that bar's own inputs
 //!    (speed, billets in the box, the previous count), so the fill tests are exact; the drive and sensor
 //!    tests compare with the baseline runs (and `drive_spectrum` also looks for a pure tone over the whole
-//!    record: [`signals::TonePeriodogram`]). Dimensions: `totals`, `bar_index`, `time`, `sprocket_phase`,
+//!    record, the bars' own lines taken out in their phase: [`signals::TonePeriodogram`],
+//!    [`signals::BarPhase`]). Dimensions: `totals`, `bar_index`, `time`, `sprocket_phase`,
 //!    `hall_intervals`, `drive_spectrum`, `speed_vs_load`, `load_level` (the pressure's level: the load of what
 //!    the bars carry; an addition to the spec's list), `angle_of_repose` (the billets' angle of repose
 //!    measured beside the trial, `[repose]` of `trial.toml`, against the surrogate's repose model; also an
@@ -18,7 +19,9 @@
 //!    level is the family's 5 % split over the dimensions tested (Bonferroni).
 //! 2. **Candidates.** Every catalogue mechanism ([`canetwin_meter::extensions::MECHANISMS`]) is fitted by
 //!    maximum likelihood (the fill-related ones through the effects calibrated from DEM runs with the
-//!    extension on); `score` = ΔBIC = −2 ΔLL + k ln n against the baseline, negative is better.
+//!    extension on); `score` = ΔBIC = −2 ΔLL + k ln n against the baseline, negative is better. A box
+//!    vibration whose frequency a tone gave takes its peak acceleration from the counts and the tone's
+//!    strength together (`refine_box_vibration`); its score stays the counts'.
 //! 3. **Verdict.** `no_significant_discrepancy` when no test is significant; `unexplained_discrepancy` when
 //!    no candidate is strongly supported (ΔBIC < −6), or when the best leaves a significant discrepancy
 //!    (named); `ambiguous` when the runner-up is within ΔBIC 2; else `cause_found`.

@@ -170,15 +170,21 @@ fn defective_rake_bar_is_found() {
     );
 }
 
+/// A box shaken at 1.26 mm and 12.30 Hz (Γ 0.77 g), 0.03 Hz from the bars' third harmonic: its ripple's
+/// tone is found once the bars' own lines are taken out in their phase (a search that left 0.05 Hz either
+/// side of each harmonic alone missed it, and the verdict was `ambiguous` with a billet length first),
+/// and gives the frequency.
 #[test]
 fn box_vibration_is_found() {
-    shift_case(
-        Extensions {
-            box_vibration: Some(BoxVibration { amplitude_m: 0.001, frequency_hz: 20.0 }),
-            ..Default::default()
-        },
-        17,
-    );
+    let hidden = Extensions {
+        box_vibration: Some(BoxVibration { amplitude_m: 0.00126, frequency_hz: 12.30 }),
+        ..Default::default()
+    };
+    let d = run(hidden.clone(), 707);
+    check_shift(&d, &hidden);
+    let c = d.cause.as_ref().unwrap();
+    assert_eq!((d.verdict, c.mechanism), (Verdict::CauseFound, "box_vibration"));
+    assert!((c.parameters["frequency_hz"] - 12.30).abs() < 0.01, "{:?}", c.parameters);
 }
 
 #[test]

@@ -94,10 +94,18 @@ pub fn read_fills(path: impl AsRef<Path>, rake_bars_on_chain: u32) -> Result<Vec
 
 /// `fills.csv` text for `rows`, checked to read back exactly.
 pub fn fills_to_csv(rows: &[FillRow], rake_bars_on_chain: u32) -> Result<String, TrialError> {
-    fills_csv_named(files::FILLS_CSV, rows, rake_bars_on_chain)
+    fills_csv_named(files::FILLS_CSV, rows, rake_bars_on_chain, None)
 }
 
-pub(crate) fn fills_csv_named(path: &str, rows: &[FillRow], rake_bars_on_chain: u32) -> Result<String, TrialError> {
+/// `fills.csv` text for `rows`, checked to read back exactly (`path` names it in errors); with
+/// `chain_start_s` (the trial's `[run]`), the read-back refuses what a trial's reader would: a bar counted
+/// before the chain started.
+pub(crate) fn fills_csv_named(
+    path: &str,
+    rows: &[FillRow],
+    rake_bars_on_chain: u32,
+    chain_start_s: Option<f64>,
+) -> Result<String, TrialError> {
     let speed = rows.iter().any(|r| r.chain_speed_mps.is_some());
     let remaining = rows.iter().any(|r| r.box_remaining.is_some());
     let mut header = vec!["t_s", "bar_index", "count"];
@@ -119,14 +127,14 @@ pub(crate) fn fills_csv_named(path: &str, rows: &[FillRow], rake_bars_on_chain: 
         out.row(f)?;
     }
     let text = out.finish()?;
-    same(path, rows, &parse_fills(path, &text, rake_bars_on_chain)?)?;
+    same(path, rows, &parse_fills_bytes(path, text.as_bytes(), rake_bars_on_chain, chain_start_s)?)?;
     Ok(text)
 }
 
 /// Writes a `fills.csv` file atomically.
 pub fn write_fills(path: impl AsRef<Path>, rows: &[FillRow], rake_bars_on_chain: u32) -> Result<(), TrialError> {
     let path = path.as_ref();
-    write_atomic(path, fills_csv_named(&label(path), rows, rake_bars_on_chain)?.as_bytes())
+    write_atomic(path, fills_csv_named(&label(path), rows, rake_bars_on_chain, None)?.as_bytes())
 }
 
 // ---------------------------------------------------------------------------------------------------------

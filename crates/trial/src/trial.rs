@@ -114,9 +114,8 @@ impl Trial {
         let mut out: Vec<(PathBuf, String)> = Vec::new();
         let mut stale: Vec<PathBuf> = Vec::new();
         let p = dir.join(files::FILLS_CSV);
-        let fills = fills_csv_named(&label(&p), &self.fills, bars)?;
-        // What `read` would refuse is not written.
-        parse_fills_bytes(&label(&p), fills.as_bytes(), bars, Some(self.meta.run.chain_start_s))?;
+        // What `read` would refuse (a bar counted before the chain started, too) is not written.
+        let fills = fills_csv_named(&label(&p), &self.fills, bars, Some(self.meta.run.chain_start_s))?;
         out.push((p.clone(), fills));
         let p = dir.join(files::HALL_CSV);
         match &self.hall {
