@@ -738,7 +738,7 @@ fn refine_box_vibration(
     use rayon::prelude::*;
     let Some(bv) = c.ext.box_vibration.clone() else { return Ok(()) };
     let g_fit = vibration_g(bv.amplitude_m, bv.frequency_hz);
-    if bv.frequency_hz == candidates::BOX_NOMINAL_HZ || !(g_fit > 0.0) {
+    if bv.frequency_hz == candidates::BOX_NOMINAL_HZ || g_fit.is_nan() || g_fit <= 0.0 {
         return Ok(());
     }
     let f = bv.frequency_hz;

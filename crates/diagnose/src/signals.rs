@@ -427,7 +427,7 @@ pub fn remove_bar_lines(t_s: &[f64], x: &[f64], phase: &[f64], keep: &[bool], ma
     let (i0, i1) = (usable[0], usable[usable.len() - 1]);
     let span_s = t_s[i1] - t_s[i0];
     let rate = (phase[i1] - phase[i0]) / span_s.max(1e-9);
-    if !(rate > 0.0) {
+    if rate.is_nan() || rate <= 0.0 {
         return out;
     }
     let harmonics = ((max_hz / rate).floor() as usize).clamp(1, 64);
@@ -969,7 +969,7 @@ mod tests {
     #[test]
     fn the_rice_density_is_normalised() {
         for (x, i0) in
-            [(0.0, 1.0), (1.0, 1.266_065_878), (3.75, 9.118_945_860), (5.0, 27.239_871_82), (10.0, 2815.716_628)]
+            [(0.0, 1.0), (1.0, 1.266_065_878), (3.75, 9.118_945_860), (5.0, 27.239_871_82), (10.0, 2_815.716_628)]
         {
             assert!((ln_bessel_i0(x) - f64::ln(i0)).abs() < 5e-7, "{x}: {} against {}", ln_bessel_i0(x), f64::ln(i0));
         }
