@@ -358,7 +358,10 @@ impl BarPhase {
     /// between them (in proportion to time where the log shows none), before the first and after the last
     /// bar the turning times the pitches per turn over the bars' span. NaN where neither tells.
     pub fn at_samples(&self, d: &DriveSeries) -> Vec<f64> {
-        let n = d.t_s.len();
+        let n = d.t_s.len().min(d.rpm.len());
+        if n == 0 {
+            return Vec::new();
+        }
         // Revolutions of the wheel at each sample (trapezoids).
         let mut revs = vec![0.0; n];
         for i in 1..n {
@@ -420,6 +423,9 @@ pub const BAR_LINE_REMOVED_HZ: f64 = 0.01;
 pub fn remove_bar_lines(t_s: &[f64], x: &[f64], phase: &[f64], keep: &[bool], max_hz: f64) -> Vec<f64> {
     let n = x.len();
     let mut out = x.to_vec();
+    if t_s.len() != n || phase.len() != n || keep.len() != n {
+        return out;
+    }
     let usable: Vec<usize> = (0..n).filter(|&i| keep[i] && phase[i].is_finite() && x[i].is_finite()).collect();
     if usable.len() < 100 {
         return out;
@@ -900,6 +906,7 @@ mod tests {
             .collect();
         let d = DriveSeries { dt_s: 0.01, pressure_pa: vec![0.0; t.len()], valve: vec![0.0; t.len()], rpm, t_s: t };
         let two = BarPhase::of(&[1.0, 3.0], &[0, 1], 10).unwrap();
+        assert!(two.at_samples(&DriveSeries { dt_s: 0.01, ..DriveSeries::default() }).is_empty());
         let ph = two.at_samples(&d);
         // 2.5 turns between the bars (1.0 → 2.5 s at 1 rev/s, 2.5 → 3.0 s at 2 rev/s), so 0.4 pitches a
         // turn; the trapezoids across the steps of the speed add up to 0.005 turns.
