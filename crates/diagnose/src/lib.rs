@@ -521,7 +521,6 @@ pub fn diagnose_trial(
         c.score = -2.0 * c.delta_ll + c.penalty;
         candidates[0] = c;
         candidates.sort_by(|a, b| a.score.total_cmp(&b.score));
-        d.candidates = candidates.clone();
     }
     // A box vibration whose frequency a line gave: the line's strength measures its amplitude as well.
     for c in candidates.iter_mut().filter(|c| c.mechanism == "box_vibration") {

@@ -369,16 +369,8 @@ impl BarPhase {
             let step = 0.5 * (a + b) / 60.0 * (d.t_s[i] - d.t_s[i - 1]);
             revs[i] = revs[i - 1] + if step.is_finite() { step.max(0.0) } else { 0.0 };
         }
-        let revs_at = |t: f64| -> f64 {
-            let i = d.t_s.partition_point(|&x| x <= t);
-            if i == 0 || i >= n {
-                return revs[i.min(n.saturating_sub(1))];
-            }
-            let (ta, tb) = (d.t_s[i - 1], d.t_s[i]);
-            let w = if tb > ta { (t - ta) / (tb - ta) } else { 1.0 };
-            revs[i - 1] + w * (revs[i] - revs[i - 1])
-        };
-        let bar_revs: Vec<f64> = self.t_s.iter().map(|&t| revs_at(t)).collect();
+        let turned: Vec<(f64, f64)> = d.t_s[..n].iter().copied().zip(revs.iter().copied()).collect();
+        let bar_revs: Vec<f64> = self.t_s.iter().map(|&t| interpolate(&turned, t).unwrap_or(0.0)).collect();
         let m = self.t_s.len();
         let span_revs = bar_revs[m - 1] - bar_revs[0];
         let per_rev = if span_revs > 0.0 { (self.pitches[m - 1] - self.pitches[0]) / span_revs } else { f64::NAN };
