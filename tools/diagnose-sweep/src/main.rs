@@ -12,35 +12,46 @@ use canetwin_diagnose::hidden::{TruthRun, draw_case, recovered, truth_trial};
 use canetwin_diagnose::sim::SimSetup;
 use canetwin_diagnose::{Options, Verdict, diagnose_trial};
 use canetwin_meter::extensions::MECHANISMS;
+use clap::Parser;
+
+/// The sweep's command line.
+#[derive(Parser, Debug)]
+#[command(name = "diagnose-sweep", about = "The hidden-effect sweep of spec/diagnosis.md: hit and false-alarm rates")]
+struct Args {
+    /// Every dimension's p-value, the residual ones and the best candidates per case (on stderr).
+    #[arg(short = 'v')]
+    verbose: bool,
+    /// Run every truth trial for this many seconds of simulated time instead of the test's own length.
+    #[arg(long, value_parser = positive_seconds)]
+    duration: Option<f64>,
+    /// Also write each truth trial to DIR/MECHANISM-sSEED (for a look with `canetwin diagnose`).
+    #[arg(long, value_name = "DIR")]
+    write: Option<std::path::PathBuf>,
+    /// Seeds per mechanism (1..=SEEDS).
+    #[arg(default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..))]
+    seeds: u64,
+    /// The mechanisms to sweep (catalogue names or `none`); default: all of them and the null.
+    #[arg(value_parser = mechanism)]
+    mechanisms: Vec<String>,
+}
+
+fn positive_seconds(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(d) if d > 0.0 && d.is_finite() => Ok(d),
+        _ => Err(format!("`{s}` is not a positive number of seconds")),
+    }
+}
+
+fn mechanism(s: &str) -> Result<String, String> {
+    if s == "none" || MECHANISMS.contains(&s) {
+        Ok(s.to_string())
+    } else {
+        Err(format!("`{s}` is not a catalogue mechanism ({}) or `none`", MECHANISMS.join(", ")))
+    }
+}
 
 fn main() {
-    let mut args: Vec<String> = std::env::args().skip(1).collect();
-    // `-v`: every dimension's p-value, the residual ones and the best candidates per case.
-    let verbose = args.iter().any(|a| a == "-v");
-    args.retain(|a| a != "-v");
-    let mut duration: Option<f64> = None;
-    if let Some(i) = args.iter().position(|a| a == "--duration") {
-        match args.get(i + 1).and_then(|s| s.parse::<f64>().ok()).filter(|d| *d > 0.0 && d.is_finite()) {
-            Some(d) => duration = Some(d),
-            None => {
-                eprintln!("error: --duration needs a positive number of seconds");
-                std::process::exit(2);
-            }
-        }
-        args.drain(i..i + 2);
-    }
-    // `--write DIR`: each truth trial also written to DIR/MECHANISM-sSEED (for a look with `diagnose`).
-    let mut write: Option<std::path::PathBuf> = None;
-    if let Some(i) = args.iter().position(|a| a == "--write") {
-        let Some(dir) = args.get(i + 1).cloned() else {
-            eprintln!("error: --write needs a folder");
-            std::process::exit(2);
-        };
-        write = Some(dir.into());
-        args.drain(i..i + 2);
-    }
-    let seeds: u64 = args.first().and_then(|s| s.parse().ok()).unwrap_or(10);
-    let chosen: Vec<String> = args.iter().skip(1).cloned().collect();
+    let Args { verbose, duration, write, seeds, mechanisms: chosen } = Args::parse();
     let mut mechs: Vec<&str> = MECHANISMS.to_vec();
     mechs.push("none");
     if !chosen.is_empty() {
