@@ -342,24 +342,25 @@ impl PairBatch {
     }
 
     /// Evaluates every contact of the batch over the time step `dt` (s): fills [`PairBatch::f`],
-    /// [`PairBatch::ti`], [`PairBatch::tj`] and advances the histories. `hist` is the caller's pair
-    /// history array indexed by [`PairBatch::slot`]; only the `epsd` rolling model reads or writes it
-    /// here (the others keep ξ in the batch, see [`PairBatch::xi`]).
-    pub fn evaluate(&mut self, opts: &ContactOptions, dt: Real, hist: &mut [ContactHistory]) {
-        self.evaluate_passes(opts, dt, hist, true);
+    /// [`PairBatch::ti`], [`PairBatch::tj`] and advances the histories. ξ stays in the batch (see
+    /// [`PairBatch::xi`]); `roll` is the caller's array of the `epsd` model's elastic rolling torques
+    /// (N·m) indexed by [`PairBatch::slot`], which only that model reads or writes (the others may pass
+    /// an empty slice).
+    pub fn evaluate(&mut self, opts: &ContactOptions, dt: Real, roll: &mut [Vec3]) {
+        self.evaluate_passes(opts, dt, roll, true);
     }
 
     /// [`PairBatch::evaluate`] for contacts added by [`PairBatch::push_given`]: the law alone, on the
     /// given normal, overlap, R*, m*, relative velocity and lever arms. [`hertz_mindlin`] with those
-    /// inputs (the arm's length as `arm_i`, zero as `arm_j`) gives the same bits. Here `hist` holds the
-    /// batch's histories by lane (at least [`PairBatch::len`] of them), not by slot: a wall contact's
-    /// slot numbers the caller's list of contacts, which outgrows a batch.
-    pub fn evaluate_given(&mut self, opts: &ContactOptions, dt: Real, hist: &mut [ContactHistory]) {
-        self.evaluate_passes(opts, dt, hist, false);
+    /// inputs (the arm's length as `arm_i`, zero as `arm_j`) gives the same bits. Here `roll` holds the
+    /// batch's `epsd` rolling torques by lane (at least [`PairBatch::len`] of them under that model),
+    /// not by slot: a wall contact's slot numbers the caller's list of contacts, which outgrows a batch.
+    pub fn evaluate_given(&mut self, opts: &ContactOptions, dt: Real, roll: &mut [Vec3]) {
+        self.evaluate_passes(opts, dt, roll, false);
     }
 
-    /// `hist` by slot with `geometry` ([`PairBatch::evaluate`]), by lane without.
-    fn evaluate_passes(&mut self, opts: &ContactOptions, dt: Real, hist: &mut [ContactHistory], geometry: bool) {
+    /// `roll` by slot with `geometry` ([`PairBatch::evaluate`]), by lane without.
+    fn evaluate_passes(&mut self, opts: &ContactOptions, dt: Real, roll: &mut [Vec3], geometry: bool) {
         self.fill_constants();
         let type_a = matches!(opts.rolling, RollingModel::ConstantTorque);
         let passes = Passes {
@@ -390,7 +391,7 @@ impl PairBatch {
             // The next batch takes the full law if a fifth or more of this one's contacts were rare.
             self.full = self.rare_count * 5 >= self.len.max(1);
         } else {
-            self.scalar_law(opts, dt, hist, !geometry);
+            self.scalar_law(opts, dt, roll, !geometry);
         }
     }
 
@@ -613,9 +614,9 @@ impl PairBatch {
         }
     }
 
-    /// The scalar law per contact after the batched geometry (the `epsd` rolling model), with the
-    /// contacts' histories in `hist` by lane (`by_lane`) or by slot.
-    fn scalar_law(&mut self, opts: &ContactOptions, dt: Real, hist: &mut [ContactHistory], by_lane: bool) {
+    /// The scalar law per contact after the batched geometry (the `epsd` rolling model), with ξ from
+    /// the batch and the contacts' rolling torques in `roll` by lane (`by_lane`) or by slot.
+    fn scalar_law(&mut self, opts: &ContactOptions, dt: Real, roll: &mut [Vec3], by_lane: bool) {
         for l in 0..self.len {
             let arm_i = get3(&self.arm_i, l);
             let arm_j = get3(&self.arm_j, l);
@@ -632,8 +633,10 @@ impl PairBatch {
                 arm_i: 0.0,
                 arm_j: 0.0,
             };
-            let h = &mut hist[if by_lane { l } else { self.slot[l] as usize }];
-            let res = hertz_mindlin(&input, &k, opts, h, dt);
+            let at = if by_lane { l } else { self.slot[l] as usize };
+            let mut h = ContactHistory { xi: get3(&self.xi, l), roll: roll[at] };
+            let res = hertz_mindlin(&input, &k, opts, &mut h, dt);
+            roll[at] = h.roll;
             set3(&mut self.xi_out, l, &h.xi);
             set3(&mut self.f, l, &res.force);
             set3(&mut self.ti, l, &(arm_i.cross(&res.force) + res.roll_torque_i));
@@ -731,6 +734,7 @@ mod tests {
             let rolling = opts.rolling;
             let mut batch = PairBatch { full, ..PairBatch::default() };
             let mut hist = vec![ContactHistory::default(); BATCH];
+            let mut roll = vec![Vec3::zeros(); BATCH];
             let mut expect = Vec::new();
             let mut sliding = 0;
             let shared = PairConstants::new(
@@ -785,6 +789,7 @@ mod tests {
                 };
                 let h0 = ContactHistory { xi, roll: v(&mut rng, 1e-5) };
                 hist[l] = h0;
+                roll[l] = h0.roll;
                 batch.push(
                     l as u32,
                     l as u32,
@@ -828,7 +833,7 @@ mod tests {
             }
             // Both branches of the Coulomb cap are exercised.
             assert!(sliding > 2 && sliding < expect.len() - 2, "{sliding} of {} slide", expect.len());
-            batch.evaluate(&opts, 1e-5, &mut hist);
+            batch.evaluate(&opts, 1e-5, &mut roll);
             assert_both_lane_kinds(&batch, expect.len(), &hist, &opts, full);
             for (l, (f, ti, tj, h)) in expect.iter().enumerate() {
                 let bits = |a: &Vec3| a.map(Real::to_bits);
@@ -837,7 +842,7 @@ mod tests {
                 assert_eq!(bits(&get3(&batch.tj, l)), bits(tj), "torque j, lane {l}, {opts:?}");
                 assert_eq!(bits(&batch.xi(l)), bits(&h.xi), "history, lane {l}, {opts:?}");
                 if matches!(rolling, RollingModel::Epsd { .. }) {
-                    assert_eq!(bits(&hist[l].roll), bits(&h.roll), "rolling history, lane {l}");
+                    assert_eq!(bits(&roll[l]), bits(&h.roll), "rolling history, lane {l}");
                 }
             }
         }
@@ -854,6 +859,7 @@ mod tests {
             let rolling = opts.rolling;
             let mut batch = PairBatch { full, ..PairBatch::default() };
             let mut hist = vec![ContactHistory::default(); BATCH];
+            let mut roll = vec![Vec3::zeros(); BATCH];
             let mut expect = Vec::new();
             let mut sliding = 0;
             let shared = PairConstants::new(
@@ -890,6 +896,7 @@ mod tests {
                 };
                 let h0 = ContactHistory { xi, roll: v(&mut rng, 1e-5) };
                 hist[l] = h0;
+                roll[l] = h0.roll;
                 // A wall contact's slot numbers the caller's contact list, beyond the batch's lanes;
                 // its histories are given by lane.
                 let slot = (1_000 + 7 * l) as u32;
@@ -913,7 +920,7 @@ mod tests {
                 expect.push((res.force, arm.cross(&res.force) + res.roll_torque_i, res.roll_torque_j, h));
             }
             assert!(sliding > 2 && sliding < expect.len() - 2, "{sliding} of {} slide", expect.len());
-            batch.evaluate_given(&opts, 1e-5, &mut hist);
+            batch.evaluate_given(&opts, 1e-5, &mut roll);
             assert_both_lane_kinds(&batch, expect.len(), &hist, &opts, full);
             for (l, (f, ti, roll_j, h)) in expect.iter().enumerate() {
                 let bits = |a: &Vec3| a.map(Real::to_bits);
@@ -922,7 +929,7 @@ mod tests {
                 assert_eq!(bits(&batch.roll_j(l, &opts)), bits(roll_j), "wall torque, lane {l}, {opts:?}");
                 assert_eq!(bits(&batch.xi(l)), bits(&h.xi), "history, lane {l}, {opts:?}");
                 if matches!(rolling, RollingModel::Epsd { .. }) {
-                    assert_eq!(bits(&hist[l].roll), bits(&h.roll), "rolling history, lane {l}");
+                    assert_eq!(bits(&roll[l]), bits(&h.roll), "rolling history, lane {l}");
                 }
             }
         }

@@ -20,7 +20,7 @@ use crate::contact::batch::{BATCH as LANES, PairBatch, PairSide};
 use crate::dynamics::{ClumpTemplate, Integrator, Rotation4, omega_from_angular_momentum};
 use crate::factory::ParticleFactory;
 use crate::geometry::neighbor::{CellGrid, NeighborList};
-use crate::material::{ContactOptions, MaterialId, MaterialTable};
+use crate::material::{ContactOptions, MaterialId, MaterialTable, RollingModel};
 use crate::math::{Aabb, Quat, Real, Vec3};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -538,7 +538,11 @@ pub struct DemWorld {
     walls: Vec<Wall>,
     factories: Vec<ParticleFactory>,
     nlist: NeighborList,
-    pair_hist: Vec<ContactHistory>,
+    /// Per listed pair: its tangential history ξ (m).
+    pair_xi: Vec<Vec3>,
+    /// Per listed pair under the `epsd` rolling model: its elastic rolling torque (N·m); empty under the
+    /// others, which keep none (half the pairs' history traffic).
+    pair_roll: Vec<Vec3>,
     /// Per listed pair: whether it touched in the last contact phase (or arrived with a history).
     pair_active: Vec<bool>,
     /// Per listed pair, in the transposed order: its share for the second sphere (see [`ShareRoute`]).
@@ -611,7 +615,8 @@ impl DemWorld {
             walls: Vec::new(),
             factories: Vec::new(),
             nlist: NeighborList::default(),
-            pair_hist: Vec::new(),
+            pair_xi: Vec::new(),
+            pair_roll: Vec::new(),
             pair_active: Vec::new(),
             pair_shares: Vec::new(),
             pair_reach: vec![0],
@@ -1090,10 +1095,18 @@ impl DemWorld {
             }
             bodies.push(nb);
         }
-        let flip = |h: ContactHistory| ContactHistory { xi: -h.xi, roll: -h.roll };
-        let (list, hist) = self.nlist.renumber(&map, kin.len(), &self.pair_hist, flip);
+        let (list, xi, roll) = if self.pair_roll.is_empty() {
+            let (list, xi) = self.nlist.renumber(&map, kin.len(), &self.pair_xi, |x: Vec3| -x);
+            (list, xi, Vec::new())
+        } else {
+            let both: Vec<(Vec3, Vec3)> = self.pair_xi.iter().copied().zip(self.pair_roll.iter().copied()).collect();
+            let (list, both) = self.nlist.renumber(&map, kin.len(), &both, |(x, r): (Vec3, Vec3)| (-x, -r));
+            let (xi, roll) = both.into_iter().unzip();
+            (list, xi, roll)
+        };
         self.nlist = list;
-        self.pair_hist = hist;
+        self.pair_xi = xi;
+        self.pair_roll = roll;
         self.reset_pair_results();
         self.bodies = bodies;
         self.kin = kin;
@@ -1105,8 +1118,11 @@ impl DemWorld {
     /// active (its contact just opened), so a pair that arrives with a history counts as active until
     /// it is evaluated.
     fn reset_pair_results(&mut self) {
-        self.pair_active = self.pair_hist.iter().map(|h| *h != ContactHistory::default()).collect();
-        self.pair_shares = vec![JShare::default(); self.pair_hist.len()];
+        let zero = Vec3::zeros();
+        self.pair_active = (0..self.pair_xi.len())
+            .map(|k| self.pair_xi[k] != zero || self.pair_roll.get(k).is_some_and(|r| *r != zero))
+            .collect();
+        self.pair_shares = vec![JShare::default(); self.pair_xi.len()];
         let nl = &self.nlist;
         let mut reach = 0u32;
         self.pair_reach = std::iter::once(0)
@@ -1130,7 +1146,10 @@ impl DemWorld {
         let skin = self.skin;
         let blocks = map_parts(active(&self.team, self.alone), ranges, |r| grid.rows(r, &pos, &radius, &body, skin));
         let list = NeighborList::assemble(blocks, &pos, self.nlist.builds + 1);
-        self.pair_hist = list.transfer(&self.nlist, &self.pair_hist);
+        self.pair_xi = list.transfer(&self.nlist, &self.pair_xi);
+        if !self.pair_roll.is_empty() {
+            self.pair_roll = list.transfer(&self.nlist, &self.pair_roll);
+        }
         self.nlist = list;
         self.reset_pair_results();
         self.needs_rebuild = false;
@@ -1233,7 +1252,19 @@ impl DemWorld {
                 reports,
             })
             .collect();
-        let hist_parts = split_at_bounds(&mut self.pair_hist, &row_bounds);
+        // The `epsd` model's rolling torques, kept only under it (zero for pairs listed before it was on).
+        if matches!(self.params.contact.rolling, RollingModel::Epsd { .. }) {
+            self.pair_roll.resize(self.pair_xi.len(), Vec3::zeros());
+        } else {
+            self.pair_roll = Vec::new();
+        }
+        let xi_parts = split_at_bounds(&mut self.pair_xi, &row_bounds);
+        let roll_parts: Vec<&mut [Vec3]> = if self.pair_roll.is_empty() {
+            (1..row_bounds.len()).map(|_| <&mut [Vec3]>::default()).collect()
+        } else {
+            split_at_bounds(&mut self.pair_roll, &row_bounds)
+        };
+        let hist_parts: Vec<(&mut [Vec3], &mut [Vec3])> = xi_parts.into_iter().zip(roll_parts).collect();
         let kin = &self.kin;
         let xr = &self.xr;
         let nl = &self.nlist;
@@ -1248,12 +1279,12 @@ impl DemWorld {
         let cand = &self.wall_cand;
         type Part<'p> = (
             (
-                (((std::ops::Range<usize>, PairSink<'p>), &'p mut [ContactHistory]), &'p mut [(Vec3, Vec3)]),
+                (((std::ops::Range<usize>, PairSink<'p>), (&'p mut [Vec3], &'p mut [Vec3])), &'p mut [(Vec3, Vec3)]),
                 &'p mut [u32],
             ),
             WallPart,
         );
-        let work = |(((((range, mut out), hist), acc), cost), spare): Part<'_>| {
+        let work = |(((((range, mut out), (hist, roll)), acc), cost), spare): Part<'_>| {
             let base = nl.row_start[range.start] as usize;
             let mut pair_contacts = 0usize;
             // The touching pairs go through the batched law (`contact::batch`) in list order; each
@@ -1262,13 +1293,14 @@ impl DemWorld {
             let mut batch = BATCH.take().unwrap_or_default();
             let flush = |batch: &mut PairBatch,
                          out: &mut PairSink<'_>,
-                         hist: &mut [ContactHistory],
+                         hist: &mut [Vec3],
+                         roll: &mut [Vec3],
                          acc: &mut [(Vec3, Vec3)]| {
-                batch.evaluate(&opts, dt, hist);
+                batch.evaluate(&opts, dt, roll);
                 for l in 0..batch.len() {
                     let (row, slot) = (batch.row[l] as usize, batch.slot[l] as usize);
                     let f = add_first_side(&mut acc[row], batch, l);
-                    hist[slot].xi = batch.xi(l);
+                    hist[slot] = batch.xi(l);
                     out.set(slot, nl.cols[base + slot] as usize, f, batch.torque_j(l));
                 }
                 batch.clear();
@@ -1293,7 +1325,10 @@ impl DemWorld {
                     if dist2 >= rs * rs {
                         // Only a contact that just opened needs clearing.
                         if out.clear(slot) {
-                            hist[slot] = ContactHistory::default();
+                            hist[slot] = Vec3::zeros();
+                            if let Some(r) = roll.get_mut(slot) {
+                                *r = Vec3::zeros();
+                            }
                         }
                         continue;
                     }
@@ -1307,16 +1342,16 @@ impl DemWorld {
                         &d,
                         PairSide { v: &ki.v, w: &ki.w, arm: &ki.arm, r: ki.r, m: ki.m },
                         PairSide { v: &kj.v, w: &kj.w, arm: &kj.arm, r: kj.r, m: kj.m },
-                        &hist[slot].xi,
+                        &hist[slot],
                         key,
                         k,
                     );
                     if batch.is_full() {
-                        flush(&mut batch, &mut out, hist, acc);
+                        flush(&mut batch, &mut out, hist, roll, acc);
                     }
                 }
             }
-            flush(&mut batch, &mut out, hist, acc);
+            flush(&mut batch, &mut out, hist, roll, acc);
             // Walls, sphere by sphere: each contact found, its history carried, then its law run in
             // the same batches (the geometry given), and forces summed per sphere in the order found.
             let WallPart { mut start, contacts: mut wc, .. } = spare;
@@ -1332,12 +1367,12 @@ impl DemWorld {
             let mut mesh_out = Vec::new();
             // The histories of the batch's wall contacts, by lane (the `epsd` law reads and writes
             // them there).
-            let mut whist = [ContactHistory::default(); LANES];
+            let mut wroll = [Vec3::zeros(); LANES];
             let wall_flush = |batch: &mut PairBatch,
-                              whist: &mut [ContactHistory; LANES],
+                              wroll: &mut [Vec3; LANES],
                               wc: &mut [WallContact],
                               acc: &mut [(Vec3, Vec3)]| {
-                batch.evaluate_given(&opts, dt, whist);
+                batch.evaluate_given(&opts, dt, wroll);
                 for l in 0..batch.len() {
                     let (row, slot) = (batch.row[l] as usize, batch.slot[l] as usize);
                     let f = add_first_side(&mut acc[row], batch, l);
@@ -1345,7 +1380,7 @@ impl DemWorld {
                     c.force = f;
                     c.wall_torque = batch.roll_j(l, &opts);
                     c.hist.xi = batch.xi(l);
-                    c.hist.roll = whist[l].roll;
+                    c.hist.roll = wroll[l];
                 }
                 batch.clear();
             };
@@ -1392,7 +1427,7 @@ impl DemWorld {
                         let vw = kb.point_velocity(&hit.point);
                         let arm = s.arm + c_off;
                         let l = batch.len();
-                        whist[l] = hist;
+                        wroll[l] = hist.roll;
                         let (key, k) = mats.constants_keyed(s.mat, wall.material);
                         batch.push_given(
                             row as u32,
@@ -1420,7 +1455,7 @@ impl DemWorld {
                             hist,
                         });
                         if batch.is_full() {
-                            wall_flush(&mut batch, &mut whist, &mut wc, acc);
+                            wall_flush(&mut batch, &mut wroll, &mut wc, acc);
                         }
                     }};
                 }
@@ -1442,7 +1477,7 @@ impl DemWorld {
                 start.push(wc.len() as u32);
                 cost[row] += 3 * (wc.len() - before) as u32;
             }
-            wall_flush(&mut batch, &mut whist, &mut wc, acc);
+            wall_flush(&mut batch, &mut wroll, &mut wc, acc);
             BATCH.set(Some(batch));
             // The part's work in the units its split balances, summed here in parallel.
             let work: u64 = cost.iter().map(|&c| u64::from(c)).sum();
@@ -1789,8 +1824,8 @@ impl DemWorld {
             }
             b.q.coords.iter().for_each(|&x| eat(x));
         }
-        for hst in &self.pair_hist {
-            hst.xi.iter().for_each(|&x| eat(x));
+        for xi in &self.pair_xi {
+            xi.iter().for_each(|&x| eat(x));
         }
         for c in self.wall_contacts.iter() {
             c.hist.xi.iter().for_each(|&x| eat(x));
