@@ -1365,25 +1365,23 @@ impl DemWorld {
             let mut hits = Vec::new();
             let mut scratch = Vec::new();
             let mut mesh_out = Vec::new();
-            // The histories of the batch's wall contacts, by lane (the `epsd` law reads and writes
-            // them there).
+            // The `epsd` rolling torques of the batch's wall contacts, by lane (that law reads and
+            // writes them there).
             let mut wroll = [Vec3::zeros(); LANES];
-            let wall_flush = |batch: &mut PairBatch,
-                              wroll: &mut [Vec3; LANES],
-                              wc: &mut [WallContact],
-                              acc: &mut [(Vec3, Vec3)]| {
-                batch.evaluate_given(&opts, dt, wroll);
-                for l in 0..batch.len() {
-                    let (row, slot) = (batch.row[l] as usize, batch.slot[l] as usize);
-                    let f = add_first_side(&mut acc[row], batch, l);
-                    let c = &mut wc[slot];
-                    c.force = f;
-                    c.wall_torque = batch.roll_j(l, &opts);
-                    c.hist.xi = batch.xi(l);
-                    c.hist.roll = wroll[l];
-                }
-                batch.clear();
-            };
+            let wall_flush =
+                |batch: &mut PairBatch, wroll: &mut [Vec3; LANES], wc: &mut [WallContact], acc: &mut [(Vec3, Vec3)]| {
+                    batch.evaluate_given(&opts, dt, wroll);
+                    for l in 0..batch.len() {
+                        let (row, slot) = (batch.row[l] as usize, batch.slot[l] as usize);
+                        let f = add_first_side(&mut acc[row], batch, l);
+                        let c = &mut wc[slot];
+                        c.force = f;
+                        c.wall_torque = batch.roll_j(l, &opts);
+                        c.hist.xi = batch.xi(l);
+                        c.hist.roll = wroll[l];
+                    }
+                    batch.clear();
+                };
             for i in range.clone() {
                 let cands = &cand[cand_start[i] as usize..cand_start[i + 1] as usize];
                 if cands.is_empty() {
