@@ -3,7 +3,6 @@
 
 use anyhow::{Result, bail};
 use canetwin_monitor::MonitorOptions;
-use std::time::Duration;
 
 /// Arguments of `canetwin monitor`.
 #[derive(clap::Args, Clone)]
@@ -40,15 +39,9 @@ pub fn run(a: Args) -> Result<()> {
     if let Some(k) = a.consecutive {
         o.alarm.consecutive_misses = k;
     }
-    if !(a.stale_after.is_finite() && a.stale_after > 0.0) {
-        bail!("--stale-after must be > 0 s (got {})", a.stale_after);
-    }
-    o.stale_after = Duration::from_secs_f64(a.stale_after);
+    o.stale_after = crate::output::duration_flag("--stale-after", a.stale_after)?;
     if let Some(s) = a.summary_every {
-        if !(s.is_finite() && s > 0.0) {
-            bail!("--summary-every must be > 0 s (got {s})");
-        }
-        o.summary_every = Some(Duration::from_secs_f64(s));
+        o.summary_every = Some(crate::output::duration_flag("--summary-every", s)?);
     }
     if let Err(e) = o.alarm.validate() {
         bail!("--window/--consecutive: {e}");

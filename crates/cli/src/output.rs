@@ -21,3 +21,12 @@ pub fn write_json(path: &Path, v: &impl serde::Serialize) -> Result<()> {
     s.push('\n');
     write_atomic(path, s.as_bytes())
 }
+
+/// A flag's time span: `s` seconds, finite, positive and within what [`std::time::Duration`] holds
+/// (about 5.8e11 years), else an error naming `flag`.
+pub fn duration_flag(flag: &str, s: f64) -> Result<std::time::Duration> {
+    if !(s.is_finite() && s > 0.0) {
+        anyhow::bail!("{flag} must be > 0 s (got {s})");
+    }
+    std::time::Duration::try_from_secs_f64(s).map_err(|_| anyhow::anyhow!("{flag}: {s} s is too long a time"))
+}

@@ -70,9 +70,12 @@ pub fn run(a: Args) -> Result<()> {
     }
     let base = load_config(a.config.as_deref(), None, a.billets, a.seed, a.end_time)?;
     let base = apply_overlay(base, a.overlay.as_deref())?;
-    for &ang in &a.angles {
+    for (k, &ang) in a.angles.iter().enumerate() {
         if !(90.0..=135.0).contains(&ang) {
             bail!("--angles: {ang} is outside [90, 135] degrees");
+        }
+        if a.angles[..k].contains(&ang) {
+            bail!("--angles: {ang} is given twice (its runs would share one folder; use --repeats for more)");
         }
     }
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
@@ -80,6 +83,9 @@ pub fn run(a: Args) -> Result<()> {
     let threads = (cores / jobs).max(1);
     ensure_dir(&a.out)?;
     let first_seed = base.config.simulation.seed;
+    if first_seed.checked_add(a.repeats as u64 - 1).is_none() {
+        bail!("--seed {first_seed} with --repeats {}: the repeats' seeds would pass 2^64 - 1", a.repeats);
+    }
     let mut work: Vec<(Real, u64)> = Vec::new();
     for &ang in &a.angles {
         for k in 0..a.repeats {

@@ -264,6 +264,9 @@ pub fn run(a: Args) -> Result<()> {
     // ports (iceoryx2's ports are not `Send`).
     let threads = progress::global_pool(a.threads)?;
     progress::install_stop_handler();
+    if let Some(w) = a.wait_subscriber {
+        crate::output::duration_flag("--wait-subscriber", w)?;
+    }
     let end = p.twin.config.twin.duration_s;
     let pb = progress::bar((end * 10.0).round() as u64, a.quiet, "twin", "ds");
     let mut builtin = p.builtin_controller();
@@ -274,10 +277,7 @@ pub fn run(a: Args) -> Result<()> {
     };
     // Before the monitor starts, so that a missing controller leaves no child behind.
     let mut external = if a.controller == "external" {
-        if !(a.controller_timeout.is_finite() && a.controller_timeout > 0.0) {
-            bail!("--controller-timeout must be > 0 s (got {})", a.controller_timeout);
-        }
-        let timeout = std::time::Duration::from_secs_f64(a.controller_timeout);
+        let timeout = crate::output::duration_flag("--controller-timeout", a.controller_timeout)?;
         if !a.quiet {
             eprintln!("twin: waiting up to {} s for an external controller on `{instance}`", a.controller_timeout);
         }
@@ -317,9 +317,13 @@ pub fn run(a: Args) -> Result<()> {
         }
     }
     if let (Some(w), Some(b)) = (a.wait_subscriber, bus.as_ref()) {
+        let limit = crate::output::duration_flag("--wait-subscriber", w)?;
         let t0 = std::time::Instant::now();
         // A subscriber on both streams: a monitor opens the fill one first (see `BusSink::subscribed`).
-        while !b.subscribed() && t0.elapsed().as_secs_f64() < w {
+        while !b.subscribed() && t0.elapsed() < limit {
+            if progress::interrupted() {
+                bail!("interrupted while waiting for a subscriber on `{instance}` (--wait-subscriber)");
+            }
             std::thread::sleep(std::time::Duration::from_millis(20));
         }
         if !b.subscribed() {

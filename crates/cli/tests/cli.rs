@@ -227,6 +227,13 @@ fn twin_rejects_bad_input_clearly() {
         (vec!["--duration=-1".into()], "twin.duration_s"),
         // Refused before the run, not after it when its trial could not be written.
         (vec!["--setpoint".into(), "0".into()], "twin.setpoint_rpm"),
+        // Longer than a `Duration` holds (these used to panic, or wait for ever).
+        (vec!["--wait-subscriber".into(), "1e308".into()], "--wait-subscriber"),
+        (vec!["--wait-subscriber".into(), "nan".into()], "--wait-subscriber"),
+        (
+            vec!["--controller".into(), "external".into(), "--controller-timeout".into(), "1e308".into()],
+            "--controller-timeout",
+        ),
     ];
     for (args, want) in cases {
         let o = bin()
@@ -239,6 +246,15 @@ fn twin_rejects_bad_input_clearly() {
         assert!(!o.status.success(), "{args:?} should fail");
         assert!(err.contains(want), "{args:?}: {err}");
         assert!(!err.contains("panicked"), "{err}");
+    }
+}
+
+#[test]
+fn monitor_rejects_times_beyond_a_duration() {
+    for flag in ["--stale-after", "--summary-every"] {
+        let o = bin().args(["monitor", flag, "1e308", "--instance", "cli_test_bad_monitor"]).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(flag) && !err.contains("panicked"), "{flag}: {err}");
     }
 }
 

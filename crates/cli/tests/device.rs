@@ -288,4 +288,29 @@ fn bad_input_fails_clearly() {
     assert_eq!((rows[0].sq, rows[0].bars, rows[0].billets), (None, None, None));
     let o = bin().args(["sweep", "--angles", "117", "--jobs", "0", "--out"]).arg(&out).output().unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--jobs"));
+    // An angle twice would put two runs in one folder; seeds past 2^64 - 1 would wrap.
+    let o = bin().args(["sweep", "--angles", "117,117", "--out"]).arg(&out).output().unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("given twice"));
+    let o = bin()
+        .args(["sweep", "--angles", "117", "--repeats", "2", "--seed", "18446744073709551615", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("2^64"));
+    // A device whose size overflows its geometry, and a time step above the Rayleigh time, are refused
+    // with the key (they used to panic, and to blow the bed up).
+    for (cfg_text, key) in [
+        ("[chain]\npitch_m = 1e308\n", "chain.pitch_m"),
+        ("[simulation]\ntime_step_s = 0.001\n", "simulation.time_step_s"),
+        (
+            "[materials.billet]\npoisson = -1.0\nshear_modulus_pa = 1.08e7\ndensity_kg_m3 = 244.67\n",
+            "materials.billet.poisson",
+        ),
+    ] {
+        std::fs::write(&cfg, cfg_text).unwrap();
+        let o = bin().args(["fill", "--config"]).arg(&cfg).args(["--out"]).arg(&out).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains("bad.toml:2") && err.contains(key), "{cfg_text}: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+    }
 }

@@ -124,6 +124,22 @@ fn bad_trial_folders_and_flags_fail_cleanly() {
             std::fs::write(c.join("trial.toml"), t.replace("chain_start_s = 4.0", "chain_start_s = 1e9")).unwrap();
             (c, "before the chain started")
         },
+        {
+            // A gap in the drive log (its spectra read it as evenly sampled).
+            let c = copy("gap");
+            let t = std::fs::read_to_string(c.join("drive.csv")).unwrap();
+            let lines: Vec<&str> = t.lines().collect();
+            let kept: Vec<&str> = lines[..200].iter().chain(&lines[260..]).copied().collect();
+            std::fs::write(c.join("drive.csv"), kept.join("\n") + "\n").unwrap();
+            (c, "evenly sampled")
+        },
+        {
+            // A stray Hall edge long after the run (the references would be simulated up to it).
+            let c = copy("late");
+            let t = std::fs::read_to_string(c.join("hall.csv")).unwrap();
+            std::fs::write(c.join("hall.csv"), t + "10000\n").unwrap();
+            (c, "after the drive log's end")
+        },
     ];
     for (dir, needle) in cases {
         let o = diagnose(&dir, &d.join("out"));
@@ -144,6 +160,15 @@ fn bad_trial_folders_and_flags_fail_cleanly() {
     let o = bin().args(["diagnose", "--quiet", "--table"]).arg(&table).arg("--out").arg(d.join("ot")).output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("at 117°: 400 billets, but the model loads 200"), "{err}");
+    // Rows at one angle only: leave-one-angle-out has nothing to hold out.
+    std::fs::write(
+        &table,
+        "source,angle_deg,billets,rpm,sq,se,sm,bars,repeats\np,97,200,90,0.43,,,,3\np,97,200,90,0.45,,,,3\n",
+    )
+    .unwrap();
+    let o = bin().args(["diagnose", "--quiet", "--table"]).arg(&table).arg("--out").arg(d.join("ot")).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("two rows with an Sq at 97°"), "{err}");
     for flag in ["--runs", "--check-runs"] {
         let o = bin()
             .args(["diagnose", "--trial"])

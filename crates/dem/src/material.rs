@@ -36,11 +36,12 @@ impl Material {
 
     /// Checks physical admissibility; the error names the offending field.
     pub fn validate(&self) -> Result<(), InvalidField> {
+        // Poisson's ratio first: at ν = −1 a modulus derived from the other is zero.
+        if !(self.poisson.is_finite() && self.poisson > -1.0 && self.poisson < 0.5) {
+            return Err(InvalidField::new("poisson", "must be in (-1, 0.5)", self.poisson));
+        }
         if !(self.youngs_modulus_pa.is_finite() && self.youngs_modulus_pa > 0.0) {
             return Err(InvalidField::new("youngs_modulus_pa", "must be > 0", self.youngs_modulus_pa));
-        }
-        if !(self.poisson.is_finite() && (-1.0..0.5).contains(&self.poisson)) {
-            return Err(InvalidField::new("poisson", "must be in [-1, 0.5)", self.poisson));
         }
         if !(self.density_kg_m3.is_finite() && self.density_kg_m3 > 0.0) {
             return Err(InvalidField::new("density_kg_m3", "must be > 0", self.density_kg_m3));

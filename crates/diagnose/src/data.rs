@@ -313,3 +313,60 @@ mod tests {
         assert_eq!(stopped_at(&never, 3.0), None);
     }
 }
+
+/// The most a drive-log step may differ from the log's median step (as a share of it): the spectra and
+/// the lock-in read the log as evenly sampled.
+pub const DRIVE_STEP_TOLERANCE: f64 = 0.5;
+
+/// How long after the drive log's last sample (s) a Hall edge or a counted bar may come: the files are
+/// one run's record.
+pub const RECORD_END_TOLERANCE_S: f64 = 1.0;
+
+/// Checks that `trial`'s files can be read as one evenly logged run, which the diagnosis assumes: the
+/// drive log's samples evenly spaced (each step within [`DRIVE_STEP_TOLERANCE`] of the median step),
+/// and no Hall edge or counted bar more than [`RECORD_END_TOLERANCE_S`] after the log's end (without a
+/// drive log: the Hall edges and the bars ending within a minute of each other). A gap or a stray late
+/// time would otherwise put false lines in the spectra or stretch the simulated run to it.
+pub fn check_record(trial: &Trial) -> Result<(), crate::DiagnoseError> {
+    let err = |m: String| Err(crate::DiagnoseError::Data(m));
+    let hall_end = trial.hall.as_ref().and_then(|h| h.last().map(|r| (h.len(), r.t_s)));
+    let fills_end = trial.fills.last().map(|f| (trial.fills.len(), f.t_s));
+    if let Some(d) = trial.drive.as_ref().filter(|d| d.len() >= 3) {
+        let mut steps: Vec<f64> = d.windows(2).map(|w| w[1].t_s - w[0].t_s).collect();
+        steps.sort_by(f64::total_cmp);
+        let median = steps[steps.len() / 2];
+        if !(median > 0.0) {
+            return err(format!("drive.csv: the samples' median step is {median} s; the log needs a positive step"));
+        }
+        for (k, w) in d.windows(2).enumerate() {
+            let step = w[1].t_s - w[0].t_s;
+            if (step - median).abs() > DRIVE_STEP_TOLERANCE * median {
+                return err(format!(
+                    "drive.csv: row {} (t = {} s) comes {step:.6} s after the one before, where the log's step is \
+                     {median:.6} s; the diagnosis needs an evenly sampled drive log (no gaps)",
+                    k + 2,
+                    w[1].t_s
+                ));
+            }
+        }
+        let end = d[d.len() - 1].t_s;
+        for (file, last) in [("hall.csv", hall_end), ("fills.csv", fills_end)] {
+            if let Some((row, t)) = last
+                && t > end + RECORD_END_TOLERANCE_S
+            {
+                return err(format!(
+                    "{file}: row {row} (t = {t} s) is after the drive log's end ({end} s); the files are not one run's record"
+                ));
+            }
+        }
+    } else if let (Some((hr, ht)), Some((fr, ft))) = (hall_end, fills_end)
+        && (ht - ft).abs() > 60.0
+    {
+        let (file, row, t, other) = if ht > ft { ("hall.csv", hr, ht, ft) } else { ("fills.csv", fr, ft, ht) };
+        return err(format!(
+            "{file}: row {row} (t = {t} s) is more than a minute after the other file's last time ({other} s); the \
+             files are not one run's record"
+        ));
+    }
+    Ok(())
+}

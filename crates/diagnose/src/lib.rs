@@ -451,6 +451,7 @@ pub fn diagnose_trial(
     opts: &Options,
 ) -> Result<Diagnosis, DiagnoseError> {
     let (pitch, teeth, magnets) = defaults(setup);
+    data::check_record(trial)?;
     let obs = Observed::from_trial(trial, teeth, pitch, magnets);
     if obs.bars.len() < 20 {
         return Err(DiagnoseError::Data(format!(

@@ -293,6 +293,17 @@ pub fn diagnose_table(
             measured.len()
         )));
     }
+    for (k, a) in measured.iter().enumerate() {
+        if let Some(b) = measured[..k].iter().find(|b| b.angle_deg == a.angle_deg) {
+            return Err(DiagnoseError::Data(format!(
+                "source `{source}` has two rows with an Sq at {}° (Sq {} and {}); the leave-one-angle-out \
+                 diagnosis needs one row per angle (pool repeats into one row with their `repeats`)",
+                a.angle_deg,
+                b.sq.unwrap_or(f64::NAN),
+                a.sq.unwrap_or(f64::NAN)
+            )));
+        }
+    }
     let other_source = table.iter().find(|r| r.source != source && r.sq.is_some()).map(|r| r.source.clone());
     let angles: Vec<f64> = measured.iter().map(|r| r.angle_deg).collect();
     let q: Vec<f64> = measured.iter().map(|r| r.sq.unwrap_or(0.0)).collect();

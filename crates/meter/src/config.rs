@@ -470,6 +470,15 @@ fn pos(x: Real) -> bool {
     x.is_finite() && x > 0.0
 }
 
+/// The largest length of the device's parts a configuration may give (m): far beyond any planter, and
+/// small enough that its geometry stays finite.
+pub const MAX_LENGTH_M: Real = 100.0;
+
+/// A length of the device: positive and at most [`MAX_LENGTH_M`].
+fn length(x: Real) -> bool {
+    pos(x) && x <= MAX_LENGTH_M
+}
+
 fn check_common(
     src: &Source,
     sim: &Simulation,
@@ -519,6 +528,15 @@ fn check_common(
             return Err(src.invalid(&format!("{name}.{}", e.field), e.message));
         }
     }
+    // An explicit step above the smallest billet sphere's Rayleigh time is unstable (EDEM's guidance is
+    // 10-40 % of it; `time_step_fraction` sets it that way).
+    let t_r = rayleigh_time_s(0.5 * billets.diameter_min_m, &mats.billet.material());
+    check(
+        src,
+        sim.time_step_s <= t_r,
+        "simulation.time_step_s",
+        &format!("must not exceed the billets' Rayleigh time, {t_r:.3e} s (10-40 % of it is usual)"),
+    )?;
     Ok(())
 }
 
@@ -529,21 +547,26 @@ impl ScenarioConfig for SeedFillingConfig {
         check_common(src, &self.simulation, &self.billets, &self.materials, &self.contact)?;
         let c = &self.chain;
         check(src, (90.0..=135.0).contains(&c.angle_deg), "chain.angle_deg", "must be in [90, 135] degrees")?;
-        check(src, pos(c.pitch_m), "chain.pitch_m", "must be > 0")?;
+        check(src, length(c.pitch_m), "chain.pitch_m", "must be in (0, 100] m")?;
         check(src, c.sprocket_teeth >= 3, "chain.sprocket_teeth", "must be >= 3")?;
         check(src, c.links > c.sprocket_teeth, "chain.links", "must exceed sprocket_teeth")?;
-        check(src, pos(c.width_m), "chain.width_m", "must be > 0")?;
+        check(src, length(c.width_m), "chain.width_m", "must be in (0, 100] m")?;
         check(src, pos(c.speed_mps), "chain.speed_mps", "must be > 0 (a chain at rest counts no bar)")?;
         check(src, c.start_s.is_finite() && c.start_s >= 0.0, "chain.start_s", "must be >= 0")?;
         check(src, c.rake_bars >= 1, "chain.rake_bars", "must be >= 1")?;
-        check(src, pos(c.bar_height_m), "chain.bar_height_m", "must be > 0")?;
-        check(src, pos(c.bar_thickness_m), "chain.bar_thickness_m", "must be > 0")?;
+        check(src, length(c.bar_height_m), "chain.bar_height_m", "must be in (0, 100] m")?;
+        check(src, length(c.bar_thickness_m), "chain.bar_thickness_m", "must be in (0, 100] m")?;
         check(src, c.bar_phase_m.is_finite(), "chain.bar_phase_m", "must be finite")?;
         check(src, c.plate_recess_m.is_finite() && c.plate_recess_m >= 0.0, "chain.plate_recess_m", "must be >= 0")?;
         let b = &self.seed_box;
-        check(src, pos(b.width_m) && b.width_m >= c.width_m, "box.width_m", "must be >= chain.width_m")?;
-        check(src, pos(b.depth_m), "box.depth_m", "must be > 0")?;
-        check(src, pos(b.height_m), "box.height_m", "must be > 0")?;
+        check(
+            src,
+            length(b.width_m) && b.width_m >= c.width_m,
+            "box.width_m",
+            "must be >= chain.width_m and at most 100 m",
+        )?;
+        check(src, length(b.depth_m), "box.depth_m", "must be in (0, 100] m")?;
+        check(src, length(b.height_m), "box.height_m", "must be in (0, 100] m")?;
         check(src, (0.0..80.0).contains(&b.floor_side_slope_deg), "box.floor_side_slope_deg", "must be in [0, 80)")?;
         check(src, (0.0..80.0).contains(&b.floor_back_slope_deg), "box.floor_back_slope_deg", "must be in [0, 80)")?;
         check(
