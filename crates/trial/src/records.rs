@@ -337,6 +337,17 @@ impl ProfileQuantity {
     pub fn is_ground_speed(self) -> bool {
         self != Self::Rpm
     }
+
+    /// The largest value a profile row may give, in the quantity's unit, and how an error says it: the
+    /// twin's setpoint limit of 1000 rev/min, and 100 km/h (27.8 m/s) of ground speed, far beyond a
+    /// planter's.
+    pub fn admitted(self) -> (f64, &'static str) {
+        match self {
+            Self::Rpm => (1000.0, "0 to 1000 rev/min"),
+            Self::GroundSpeedKmh => (100.0, "0 to 100 km/h"),
+            Self::GroundSpeedMps => (100.0 / 3.6, "0 to 27.8 m/s"),
+        }
+    }
 }
 
 /// One row of a speed profile.
@@ -394,8 +405,19 @@ pub(crate) fn parse_profile_bytes(path: &str, bytes: &[u8]) -> Result<Profile, T
         let t_s = c.f64_req("t_s")?;
         order.check(&c, "t_s", t_s)?;
         let value = c.f64_req(quantity.column())?;
+        let (max, allowed) = quantity.admitted();
+        if !(0.0..=max).contains(&value) {
+            return Err(c.error(quantity.column(), CellProblem::OutOfRange { text: value.to_string(), allowed }));
+        }
         let state = c.str_opt("state")?;
         rows.push(ProfileRow { t_s, value, state });
+    }
+    if rows.len() < 2 {
+        return Err(TrialError::Csv {
+            path: table.path().into(),
+            line: 1 + rows.len() as u64,
+            message: format!("a profile needs at least two rows, found {}", rows.len()),
+        });
     }
     Ok(Profile { quantity, rows })
 }

@@ -164,6 +164,21 @@ fn profile_value_columns() {
 }
 
 #[test]
+fn profile_values_in_range_and_two_rows() {
+    let e = read_err("profile.csv", "t_s,rpm\n0,90\n1,-5\n");
+    assert_located(&e, "profile.csv", 3, "rpm");
+    assert!(matches!(e, TrialError::Cell { problem: CellProblem::OutOfRange { .. }, .. }), "{e:?}");
+    let e = read_err("profile.csv", "t_s,rpm\n0,90\n1,1e308\n");
+    assert_located(&e, "profile.csv", 3, "rpm");
+    let e = read_err("profile.csv", "t_s,ground_speed_kmh\n0,6\n1,150\n");
+    assert!(e.to_string().contains("0 to 100 km/h"), "{e}");
+    for text in ["t_s,rpm\n0,90\n", "t_s,rpm\n"] {
+        let e = read_err("profile.csv", text);
+        assert!(matches!(e, TrialError::Csv { .. }) && e.to_string().contains("at least two rows"), "{e:?}");
+    }
+}
+
+#[test]
 fn malformed_rows_are_located() {
     let e = read_err("fills.csv", "t_s,bar_index,count\n4.0,0,1\n4.1,1\n");
     assert!(matches!(e, TrialError::Csv { line: 3, .. }), "{e:?}");
@@ -221,9 +236,12 @@ fn what_readers_accept() {
     assert_eq!(drive[0], DriveRow { t_s: 0.0, ..DriveRow::default() });
     assert_eq!(drive[1].true_rpm, Some(1.5));
     assert_eq!(drive[1].valve_command, Some(0.25));
-    let p = parse_profile("p.csv", "ground_speed_mps,t_s\n1.5,0\n").unwrap();
+    let p = parse_profile("p.csv", "ground_speed_mps,t_s\n1.5,0\n 1.5 ,2\n").unwrap();
     assert_eq!(p.quantity, ProfileQuantity::GroundSpeedMps);
-    assert_eq!(p.rows, [ProfileRow { t_s: 0.0, value: 1.5, state: None }]);
+    assert_eq!(
+        p.rows,
+        [ProfileRow { t_s: 0.0, value: 1.5, state: None }, ProfileRow { t_s: 2.0, value: 1.5, state: None }]
+    );
     // A header-only file is an empty table.
     assert!(parse_hall("h.csv", "t_s\n").unwrap().is_empty());
 }

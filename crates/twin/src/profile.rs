@@ -32,6 +32,15 @@ pub enum SpeedUnit {
 }
 
 impl SpeedUnit {
+    /// The unit as written in messages: `rpm`, `km/h`, `m/s`.
+    pub fn label(self) -> &'static str {
+        match self {
+            Self::Rpm => "rpm",
+            Self::Kmh => "km/h",
+            Self::Mps => "m/s",
+        }
+    }
+
     /// Whether the profile gives ground speed (and so needs a ratio or a planting rate).
     pub fn is_ground_speed(self) -> bool {
         self != Self::Rpm
@@ -251,6 +260,25 @@ impl SpeedProfile {
                 }
             }
         } else {
+            // A named column whose name says another unit than the one it is read in (a km/h log read
+            // as rpm because no unit was given) would run the chain at the wrong speed without a word.
+            let name = map.speed_column.to_ascii_lowercase();
+            let says =
+                [("kmh", SpeedUnit::Kmh), ("km_h", SpeedUnit::Kmh), ("mps", SpeedUnit::Mps), ("rpm", SpeedUnit::Rpm)]
+                    .into_iter()
+                    .find(|(suffix, _)| name.ends_with(suffix));
+            if let Some((_, unit)) = says.filter(|(_, u)| *u != map.speed_unit) {
+                return Err(cell_err(
+                    1,
+                    &map.speed_column,
+                    format!(
+                        "the column's name says {} but it would be read as {}: give its unit (--speed-unit, or \
+                         [profile] speed_unit)",
+                        unit.label(),
+                        map.speed_unit.label()
+                    ),
+                ));
+            }
             (map.speed_column.clone(), map.speed_unit)
         };
         let speed_col = find(&speed_name).ok_or_else(|| {
@@ -290,6 +318,21 @@ impl SpeedProfile {
                 .ok_or_else(|| cell_err(line, &speed_name, format!("`{sraw}` is not a number")))?;
             if v < 0.0 {
                 return Err(cell_err(line, &speed_name, format!("speed {v} is negative")));
+            }
+            let max = match unit {
+                SpeedUnit::Rpm => 1000.0,
+                SpeedUnit::Kmh => 100.0,
+                SpeedUnit::Mps => 100.0 / 3.6,
+            };
+            if v > max {
+                return Err(cell_err(
+                    line,
+                    &speed_name,
+                    format!(
+                        "speed {v} {} is above {max:.1} (the twin's limits: 1000 rpm, 100 km/h of ground speed)",
+                        unit.label()
+                    ),
+                ));
             }
             if let Some(&last) = t_s.last() {
                 if t < last {
@@ -454,6 +497,14 @@ mod tests {
         assert!(e.contains("negative"), "{e}");
         let e = SpeedProfile::parse("p.csv", b"t_s,rpm\n0,1\n", &m).unwrap_err().to_string();
         assert!(e.contains("at least two rows"), "{e}");
+        let e = SpeedProfile::parse("p.csv", b"t_s,rpm\n0,1\n1,5000\n", &m).unwrap_err().to_string();
+        assert!(e.starts_with("p.csv:3: column `rpm`: speed 5000 rpm is above 1000"), "{e}");
+        // A km/h column named but read in the default rpm: refused, not run at 1/14 of the speed.
+        let named = ColumnMap { speed_column: "wheel_speed_kmh".into(), ..ColumnMap::default() };
+        let e = SpeedProfile::parse("p.csv", b"t_s,wheel_speed_kmh\n0,6\n1,6\n", &named).unwrap_err().to_string();
+        assert!(e.contains("says km/h but it would be read as rpm"), "{e}");
+        let named = ColumnMap { speed_unit: SpeedUnit::Kmh, ..named };
+        assert!(SpeedProfile::parse("p.csv", b"t_s,wheel_speed_kmh\n0,6\n1,6\n", &named).is_ok());
         let dm = ColumnMap { time_format: TimeFormat::Datetime, ..ColumnMap::default() };
         let e = SpeedProfile::parse("p.csv", b"t_s,rpm\n2023-10-23 06:50:50,1\n12.0,2\n", &dm).unwrap_err().to_string();
         assert!(e.starts_with("p.csv:3: column `t_s`: `12.0` is not a date and time"), "{e}");
