@@ -535,14 +535,29 @@ pub fn calibrate_repose(out: &Path, dirs: &[std::path::PathBuf], base_length_m: 
         .with_context(|| format!("cannot read {} (calibrate the base model first)", out.display()))?;
     let mut file = SurrogateFile::parse(&out.display().to_string(), &text).map_err(anyhow::Error::msg)?;
     let mut runs: Vec<(String, [f64; 4], f64)> = Vec::new();
+    let mut seen: Vec<std::path::PathBuf> = Vec::new();
     for dir in dirs {
+        let real = std::fs::canonicalize(dir).with_context(|| format!("cannot open {}", dir.display()))?;
+        if seen.contains(&real) {
+            bail!("{}: given twice (each run counts once in the fit)", dir.display());
+        }
+        seen.push(real);
         let summary = dir.join("summary.json");
         let s: serde_json::Value = serde_json::from_str(
             &std::fs::read_to_string(&summary).with_context(|| format!("cannot read {}", summary.display()))?,
         )
         .with_context(|| format!("{}: not JSON", summary.display()))?;
-        let Some(angle) = s.get("angle_deg").and_then(serde_json::Value::as_f64).filter(|a| a.is_finite()) else {
-            bail!("{}: no finite `angle_deg` (not a `canetwin repose` summary?)", summary.display());
+        // A repose summary has the pile's height beside its angle; a fill or twin summary's `angle_deg`
+        // is the chain's.
+        let Some(angle) = s
+            .get("angle_deg")
+            .and_then(serde_json::Value::as_f64)
+            .filter(|a| a.is_finite() && s.get("pile_height_m").is_some_and(serde_json::Value::is_number))
+        else {
+            bail!(
+                "{}: no finite `angle_deg` with a `pile_height_m` (not a `canetwin repose` summary)",
+                summary.display()
+            );
         };
         let overlay = dir.join(crate::twin::OVERLAY_FILE);
         let ext = if overlay.exists() {

@@ -334,7 +334,8 @@ fn calibrate_repose_fits_the_design() {
     for (name, overlay, angle) in runs {
         let dir = d.join(name);
         std::fs::create_dir_all(&dir).unwrap();
-        std::fs::write(dir.join("summary.json"), format!("{{\"angle_deg\": {angle}}}")).unwrap();
+        std::fs::write(dir.join("summary.json"), format!("{{\"angle_deg\": {angle}, \"pile_height_m\": 0.1}}"))
+            .unwrap();
         if let Some(o) = overlay {
             std::fs::write(dir.join("overlay.toml"), format!("format = \"canetwin-overlay/1\"\n{o}")).unwrap();
         }
@@ -361,7 +362,7 @@ fn calibrate_repose_fits_the_design() {
     std::fs::write(&out, &embedded).unwrap();
     let shaken = d.join("shaken");
     std::fs::create_dir_all(&shaken).unwrap();
-    std::fs::write(shaken.join("summary.json"), "{\"angle_deg\": 26.0}").unwrap();
+    std::fs::write(shaken.join("summary.json"), "{\"angle_deg\": 26.0, \"pile_height_m\": 0.1}").unwrap();
     std::fs::write(
         shaken.join("overlay.toml"),
         "format = \"canetwin-overlay/1\"\n[box_vibration]\namplitude_m = 0.001\nfrequency_hz = 20.0\n",
@@ -369,7 +370,11 @@ fn calibrate_repose_fits_the_design() {
     .unwrap();
     let empty = d.join("empty");
     std::fs::create_dir_all(&empty).unwrap();
-    for bad in [&shaken, &empty] {
+    // A twin's or a fill's summary: its `angle_deg` is the chain's.
+    let chain = d.join("chain");
+    std::fs::create_dir_all(&chain).unwrap();
+    std::fs::write(chain.join("summary.json"), "{\"angle_deg\": 117.0, \"sq\": 0.5}").unwrap();
+    for bad in [&shaken, &empty, &chain, &dirs[0]] {
         let o = bin().args(["calibrate", "--out"]).arg(&out).arg("--repose").args(&dirs).arg(bad).output().unwrap();
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(!o.status.success() && err.contains(&bad.display().to_string()), "{err}");
