@@ -228,6 +228,7 @@ fn twin_rejects_bad_input_clearly() {
         // Refused before the run, not after it when its trial could not be written.
         (vec!["--setpoint".into(), "0".into()], "twin.setpoint_rpm"),
         // Longer than a `Duration` holds (these used to panic, or wait for ever).
+        (vec!["--record-every".into(), "0.015".into()], "multiple of controller.period_s"),
         (vec!["--wait-subscriber".into(), "1e308".into()], "--wait-subscriber"),
         (vec!["--wait-subscriber".into(), "nan".into()], "--wait-subscriber"),
         (

@@ -291,6 +291,14 @@ impl ScenarioConfig for TwinConfig {
         let c = &self.controller;
         check(src, pos(c.period_s) && c.period_s <= 1.0, "controller.period_s", "must be in (0, 1]")?;
         check(src, (c.period_s * 1e9).fract().abs() < 1e-3, "controller.period_s", "must be whole nanoseconds")?;
+        // The drive log is written at control instants: another interval would be rounded without a word.
+        let periods = t.record_every_s / c.period_s;
+        check(
+            src,
+            t.record_every_s == 0.0 || (periods >= 0.5 && (periods - periods.round()).abs() < 1e-6),
+            "twin.record_every_s",
+            &format!("must be 0 (every control period) or a multiple of controller.period_s ({} s)", c.period_s),
+        )?;
         for (k, v) in [("kp", c.kp), ("ki", c.ki), ("feedforward_per_rpm", c.feedforward_per_rpm)] {
             check(src, nonneg(v), &format!("controller.{k}"), "must be >= 0")?;
         }
