@@ -291,29 +291,6 @@ pub fn interpolate(s: &[(f64, f64)], t: f64) -> Option<f64> {
     Some(a.1 + w * (b.1 - a.1))
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn a_stall_is_the_last_stop_with_the_log_running_on() {
-        // Runs at 90 rpm, stops at 10 s, the log goes on to 20 s.
-        let s: Vec<(f64, f64)> =
-            (0..=200).map(|i| i as f64 * 0.1).map(|t| (t, if t < 10.0 { 90.0 } else { 0.0 })).collect();
-        let t = stopped_at(&s, 3.0).unwrap();
-        assert!((t - 10.0).abs() < 0.11, "{t}");
-        // A stop at the very end (the run's own end) or a pause it recovers from is not a stall.
-        let end: Vec<(f64, f64)> = (0..=200).map(|i| (i as f64 * 0.1, if i < 195 { 90.0 } else { 0.0 })).collect();
-        assert_eq!(stopped_at(&end, 3.0), None);
-        let pause: Vec<(f64, f64)> =
-            (0..=200).map(|i| (i as f64 * 0.1, if (80..120).contains(&i) { 0.0 } else { 90.0 })).collect();
-        assert_eq!(stopped_at(&pause, 3.0), None);
-        // Never running: not a stall after the settling time either.
-        let never: Vec<(f64, f64)> = (0..=200).map(|i| (i as f64 * 0.1, 0.0)).collect();
-        assert_eq!(stopped_at(&never, 3.0), None);
-    }
-}
-
 /// The most a drive-log step may differ from the log's median step (as a share of it): the spectra and
 /// the lock-in read the log as evenly sampled.
 pub const DRIVE_STEP_TOLERANCE: f64 = 0.5;
@@ -335,7 +312,7 @@ pub fn check_record(trial: &Trial) -> Result<(), crate::DiagnoseError> {
         let mut steps: Vec<f64> = d.windows(2).map(|w| w[1].t_s - w[0].t_s).collect();
         steps.sort_by(f64::total_cmp);
         let median = steps[steps.len() / 2];
-        if !(median > 0.0) {
+        if median.is_nan() || median <= 0.0 {
             return err(format!("drive.csv: the samples' median step is {median} s; the log needs a positive step"));
         }
         for (k, w) in d.windows(2).enumerate() {
@@ -369,4 +346,27 @@ pub fn check_record(trial: &Trial) -> Result<(), crate::DiagnoseError> {
         ));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_stall_is_the_last_stop_with_the_log_running_on() {
+        // Runs at 90 rpm, stops at 10 s, the log goes on to 20 s.
+        let s: Vec<(f64, f64)> =
+            (0..=200).map(|i| i as f64 * 0.1).map(|t| (t, if t < 10.0 { 90.0 } else { 0.0 })).collect();
+        let t = stopped_at(&s, 3.0).unwrap();
+        assert!((t - 10.0).abs() < 0.11, "{t}");
+        // A stop at the very end (the run's own end) or a pause it recovers from is not a stall.
+        let end: Vec<(f64, f64)> = (0..=200).map(|i| (i as f64 * 0.1, if i < 195 { 90.0 } else { 0.0 })).collect();
+        assert_eq!(stopped_at(&end, 3.0), None);
+        let pause: Vec<(f64, f64)> =
+            (0..=200).map(|i| (i as f64 * 0.1, if (80..120).contains(&i) { 0.0 } else { 90.0 })).collect();
+        assert_eq!(stopped_at(&pause, 3.0), None);
+        // Never running: not a stall after the settling time either.
+        let never: Vec<(f64, f64)> = (0..=200).map(|i| (i as f64 * 0.1, 0.0)).collect();
+        assert_eq!(stopped_at(&never, 3.0), None);
+    }
 }
