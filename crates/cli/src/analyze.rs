@@ -65,15 +65,19 @@ fn read_states(path: &Path) -> Result<Vec<State>> {
             bail!("{}:{}: expected 11 columns, found {}", path.display(), n + 2, cols.len());
         }
         let mut x = [0.0; 11];
+        let column = |k: usize| expect.split(',').nth(k).unwrap_or("?");
         for (k, c) in cols.iter().enumerate() {
-            x[k] = c.trim().parse().map_err(|_| {
-                anyhow::anyhow!(
-                    "{}:{}: column `{}`: not a number: `{c}`",
-                    path.display(),
-                    n + 2,
-                    expect.split(',').nth(k).unwrap_or("?")
-                )
+            x[k] = c.trim().parse::<Real>().ok().filter(|v| v.is_finite()).ok_or_else(|| {
+                anyhow::anyhow!("{}:{}: column `{}`: not a finite number: `{c}`", path.display(), n + 2, column(k))
             })?;
+        }
+        if x[1] < 0.0 || x[1].fract() != 0.0 {
+            bail!("{}:{}: column `id`: `{}` is not a billet id (a whole number >= 0)", path.display(), n + 2, cols[1]);
+        }
+        if let Some(prev) = out.last().map(|s: &State| s.t)
+            && x[0] < prev
+        {
+            bail!("{}:{}: column `t_s`: time goes backwards ({} s after {prev} s)", path.display(), n + 2, x[0]);
         }
         out.push(State {
             t: x[0],
@@ -156,6 +160,14 @@ fn quiver(title: &str, xl: &str, yl: &str, f: &Arrows, cell: Real, path: &Path) 
 pub fn run(a: Args) -> Result<()> {
     if !(a.cell.is_finite() && a.cell > 0.0) {
         bail!("--cell must be > 0 m");
+    }
+    if !a.front_n.is_finite() {
+        bail!("--front-n must be a finite distance (m), got {}", a.front_n);
+    }
+    for (flag, v) in [("--from", a.from), ("--to", a.to)] {
+        if v.is_some_and(|t| !t.is_finite()) {
+            bail!("{flag} must be a finite time (s)");
+        }
     }
     let summary: serde_json::Value = {
         let p = a.run.join("summary.json");

@@ -115,6 +115,27 @@ fn fill_writes_summary_trial_and_plot_and_is_deterministic_across_threads() {
     for f in ["velocity_field_front.svg", "velocity_field_side.svg", "trajectories.svg", "billet_velocity_force.svg"] {
         assert!(a.join("analysis").join(f).exists(), "{f}");
     }
+    // Recorded states that cannot be right: an error naming the line and column, not a plot of them.
+    let states = std::fs::read_to_string(a.join("states.csv")).unwrap();
+    let row: Vec<&str> = states.lines().nth(1).unwrap().split(',').collect();
+    let with = |k: usize, v: &str| {
+        let mut r = row.clone();
+        r[k] = v;
+        r.join(",")
+    };
+    for (bad_row, column) in [(with(2, "NaN"), "x_m"), (with(1, "-1"), "id"), (with(0, "-5"), "t_s")] {
+        let c = tmp(&format!("badstates-{column}"));
+        std::fs::create_dir_all(&c).unwrap();
+        for f in ["summary.json", "trial.toml"] {
+            std::fs::copy(a.join(f), c.join(f)).unwrap();
+        }
+        let mut lines: Vec<String> = states.lines().take(3).map(String::from).collect();
+        lines[2] = bad_row;
+        std::fs::write(c.join("states.csv"), lines.join("\n") + "\n").unwrap();
+        let o = bin().args(["analyze", "--run"]).arg(&c).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains("states.csv:3: column") && err.contains(column), "{err}");
+    }
 }
 
 #[test]
