@@ -347,7 +347,7 @@ pub fn write_outputs(
         device: canetwin_trial::Device {
             chain_angle_deg: c.angle_deg,
             rake_bars_on_chain: c.rake_bars,
-            billets_loaded: Some(cfg.billets.count),
+            billets_loaded: Some(o.billets_loaded),
             sprocket_teeth: Some(c.sprocket_teeth),
             pitch_radius_m: Some(c.pitch_radius_m()),
             chain_pitch_m: Some(c.pitch_m),

@@ -309,6 +309,17 @@ fn bad_input_fails_clearly() {
     assert_eq!((rows[0].sq, rows[0].bars, rows[0].billets), (None, None, None));
     let o = bin().args(["sweep", "--angles", "117", "--jobs", "0", "--out"]).arg(&out).output().unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--jobs"));
+    // A run that ends before the factory placed every billet says how many it loaded, not how many were
+    // asked for (60 a second: 30 in 0.5 s).
+    let short = out.join("short");
+    let o = bin()
+        .args(["fill", "--billets", "100000", "--end-time", "0.5", "--quiet", "--out"])
+        .arg(&short)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let meta = canetwin_trial::TrialMeta::read(short.join("trial.toml")).unwrap();
+    assert!(meta.device.billets_loaded.is_some_and(|n| (25..=31).contains(&n)), "{:?}", meta.device.billets_loaded);
     // An angle twice would put two runs in one folder; seeds past 2^64 - 1 would wrap.
     let o = bin().args(["sweep", "--angles", "117,117", "--out"]).arg(&out).output().unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("given twice"));

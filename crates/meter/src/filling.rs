@@ -80,6 +80,9 @@ pub struct FillOutcome {
     pub sphere_steps: u64,
     /// Billets generated (initial fill and feed).
     pub billets_generated: u32,
+    /// Billets of the initial fill generated: `billets.count`, or fewer when the run ended before the
+    /// factory had placed them all.
+    pub billets_loaded: u32,
     /// Billets thrown over the top (removed).
     pub billets_thrown: u32,
     /// Billets left in the box at the end.
@@ -438,6 +441,7 @@ impl SeedFilling {
             steps: self.world.steps(),
             sphere_steps: self.sphere_steps,
             billets_generated: self.generated,
+            billets_loaded: self.factory.inserted().min(self.config.billets.count as usize) as u32,
             billets_thrown: self.thrown,
             box_remaining_end: self.box_remaining,
             window_closed_s: window,
