@@ -418,6 +418,9 @@ pub fn run(a: Args) -> Result<()> {
             a.quiet,
         );
     }
+    if a.validate_only && a.validate.is_empty() {
+        bail!("--validate-only needs trial folders to validate against (--validate DIR...)");
+    }
     if !a.validate_only {
         calibrate(&a, &base)?;
     }

@@ -214,6 +214,9 @@ pub fn prepare(a: &Args) -> Result<Prepared> {
     if let Some(path) = &a.overlay {
         let src = canetwin_dem::config::Source::read(path)?;
         let ext = canetwin_meter::extensions::Extensions::from_source(&src)?;
+        // The drive-side mechanisms against this twin's drive, the overlay named (not the meter's file).
+        canetwin_twin::setup::apply_drive_extensions(&mut l.config.drive.clone(), &ext)
+            .map_err(|m| anyhow::anyhow!("{}: {m}", path.display()))?;
         meter.config = meter.config.with_overlay(&ext, &src)?;
     }
     Ok(Prepared::new(l, meter, a.profile.as_deref())?)

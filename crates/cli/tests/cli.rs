@@ -219,6 +219,8 @@ fn twin_rejects_bad_input_clearly() {
     let out = tmp("twin-bad");
     let bad = out.join("bad.csv");
     std::fs::write(&bad, "t_s,rpm\n0,60\n1,fast\n").unwrap();
+    let magnet = out.join("magnet.toml");
+    std::fs::write(&magnet, "format = \"canetwin-overlay/1\"\n[hall_missing_magnet]\nmagnet_index = 99\n").unwrap();
     let cases: Vec<(Vec<String>, &str)> = vec![
         (vec!["--angle".into(), "200".into()], "--angle"),
         (vec!["--profile".into(), bad.display().to_string()], "bad.csv:3: column `rpm`"),
@@ -229,6 +231,7 @@ fn twin_rejects_bad_input_clearly() {
         (vec!["--setpoint".into(), "0".into()], "twin.setpoint_rpm"),
         // Longer than a `Duration` holds (these used to panic, or wait for ever).
         (vec!["--record-every".into(), "0.015".into()], "multiple of controller.period_s"),
+        (vec!["--overlay".into(), magnet.display().to_string()], "magnet.toml: hall_missing_magnet.magnet_index = 99"),
         (vec!["--wait-subscriber".into(), "1e308".into()], "--wait-subscriber"),
         (vec!["--wait-subscriber".into(), "nan".into()], "--wait-subscriber"),
         (
@@ -248,6 +251,14 @@ fn twin_rejects_bad_input_clearly() {
         assert!(err.contains(want), "{args:?}: {err}");
         assert!(!err.contains("panicked"), "{err}");
     }
+}
+
+#[test]
+fn calibrate_validate_only_needs_folders() {
+    let o = bin().args(["calibrate", "--out", "/tmp/never-written.toml", "--validate-only"]).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("--validate"), "{err}");
+    assert!(!std::path::Path::new("/tmp/never-written.toml").exists());
 }
 
 #[test]
