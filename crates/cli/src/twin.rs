@@ -267,9 +267,8 @@ pub fn run(a: Args) -> Result<()> {
     // ports (iceoryx2's ports are not `Send`).
     let threads = progress::global_pool(a.threads)?;
     progress::install_stop_handler();
-    if let Some(w) = a.wait_subscriber {
-        crate::output::duration_flag("--wait-subscriber", w)?;
-    }
+    let wait_subscriber =
+        a.wait_subscriber.map(|w| crate::output::duration_flag("--wait-subscriber", w)).transpose()?;
     let end = p.twin.config.twin.duration_s;
     let pb = progress::bar((end * 10.0).round() as u64, a.quiet, "twin", "ds");
     let mut builtin = p.builtin_controller();
@@ -319,8 +318,8 @@ pub fn run(a: Args) -> Result<()> {
             std::thread::sleep(std::time::Duration::from_millis(20));
         }
     }
-    if let (Some(w), Some(b)) = (a.wait_subscriber, bus.as_ref()) {
-        let limit = crate::output::duration_flag("--wait-subscriber", w)?;
+    if let (Some(limit), Some(b)) = (wait_subscriber, bus.as_ref()) {
+        let w = limit.as_secs_f64();
         let t0 = std::time::Instant::now();
         // A subscriber on both streams: a monitor opens the fill one first (see `BusSink::subscribed`).
         while !b.subscribed() && t0.elapsed() < limit {

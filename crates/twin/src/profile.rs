@@ -319,19 +319,18 @@ impl SpeedProfile {
             if v < 0.0 {
                 return Err(cell_err(line, &speed_name, format!("speed {v} is negative")));
             }
-            let max = match unit {
-                SpeedUnit::Rpm => 1000.0,
-                SpeedUnit::Kmh => 100.0,
-                SpeedUnit::Mps => 100.0 / 3.6,
-            };
+            // The trial format's limits: one table for both readers.
+            let (max, allowed) = match unit {
+                SpeedUnit::Rpm => canetwin_trial::ProfileQuantity::Rpm,
+                SpeedUnit::Kmh => canetwin_trial::ProfileQuantity::GroundSpeedKmh,
+                SpeedUnit::Mps => canetwin_trial::ProfileQuantity::GroundSpeedMps,
+            }
+            .admitted();
             if v > max {
                 return Err(cell_err(
                     line,
                     &speed_name,
-                    format!(
-                        "speed {v} {} is above {max:.1} (the twin's limits: 1000 rpm, 100 km/h of ground speed)",
-                        unit.label()
-                    ),
+                    format!("speed {v} {} is above {max:.1} (admitted: {allowed})", unit.label()),
                 ));
             }
             if let Some(&last) = t_s.last() {
